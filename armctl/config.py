@@ -38,8 +38,8 @@ BAUDRATES = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000)
 RATE_HZ_RANGE = (5.0, 4000.0)
 _TOP_KEYS = ("name", "arm", "obstacles", "servos", "bus", "control", "calibration")
 _BUS_KEYS = ("port", "baudrate", "protocol", "latency_timer_ms", "timeout_ms", "retries")
-_CONTROL_KEYS = ("rate_hz", "max_speed", "max_accel", "method", "avoidance", "margin", "damping",
-                 "tolerance", "on_exit", "home", "log")
+_CONTROL_KEYS = ("rate_hz", "max_speed", "max_accel", "max_jerk", "method", "avoidance", "margin",
+                 "damping", "tolerance", "on_exit", "home", "log")
 
 
 @dataclass(frozen=True)
@@ -81,6 +81,7 @@ class ControlConfig:
     rate_hz: float = 100.0
     max_speed: float = 1.5  # rad/s per joint
     max_accel: float = 8.0  # rad/s^2 per joint
+    max_jerk: float = 50.0  # rad/s^3 per joint: the host's Ruckig trajectory (control.motion)
     method: str = "dls"
     avoidance: str = "constraint"
     margin: float = 0.01  # m
@@ -318,7 +319,7 @@ def _control(raw: Any, arm: Arm, base_dir: Path, where: str) -> ControlConfig:
     check_keys(raw, _CONTROL_KEYS, where)
     d = ControlConfig()
     values: dict[str, Any] = {}
-    for key in ("rate_hz", "max_speed", "max_accel", "damping", "tolerance"):
+    for key in ("rate_hz", "max_speed", "max_accel", "max_jerk", "damping", "tolerance"):
         values[key] = number(raw.get(key, getattr(d, key)), f"{where}.{key}",
                              positive=key != "damping", nonneg=True)
     lo, hi = RATE_HZ_RANGE

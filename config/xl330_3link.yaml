@@ -32,6 +32,7 @@ control:
   rate_hz: 100
   max_speed: 2.0
   max_accel: 10.0
+  max_jerk: 50.0        # rad/s^3: the commanded motion is jerk-limited (Ruckig) to this
   method: dls
   avoidance: constraint
   margin: 0.008

@@ -34,8 +34,13 @@ bus:
 
 control:
   rate_hz: 100               # control loop rate
-  max_speed: 1.5             # rad/s per joint; also the servos' profile velocity
-  max_accel: 8.0             # rad/s^2 per joint; also the servos' profile acceleration
+  max_speed: 1.5             # rad/s per joint, the commanded motion's limit
+  max_accel: 8.0             # rad/s^2 per joint
+  max_jerk: 50.0             # rad/s^3 per joint: how fast acceleration may change (smoothness)
+  # The host shapes the motion: every cycle the IK's goal goes through a jerk-limited, time-
+  # optimal trajectory (Ruckig) within these three limits. The servos' own Profile Velocity and
+  # Acceleration are set 20x looser, so they track the stream instead of re-shaping it, yet a
+  # goal that jumps is still moved to at a bounded speed.
   method: dls                # IK: transpose, pinv, dls or sdls
   avoidance: constraint      # constraint, nullspace or none
   margin: 0.01               # m kept between every link and every obstacle

@@ -129,3 +129,25 @@ def read_log(path: str | os.PathLike[str]) -> Iterator[dict[str, Any]]:
 def columns(records: Sequence[dict[str, Any]], key: str) -> list[Any]:
     """One field of every record (None where it is missing), for plotting."""
     return [r.get(key) for r in records]
+
+
+def cycle_record(cycle: Any, targets: Sequence[Any], holding: bool, refused: str = "",
+                 present_ticks: Any = None, command_ticks: Any = None) -> dict[str, Any]:
+    """One cycle (`armctl.control.loop.Cycle`) as its log record. The ticks are the ones the
+    HAL really read and sent: converting the angles back would do the write's conversion twice
+    a cycle and clamp a reading just past a limit into the range, hiding it."""
+    record: dict[str, Any] = {
+        "t": round(cycle.t, 6), "cycle": cycle.index,
+        "target": [[*(t.position or (None, None)), t.orientation] for t in targets],
+        "holding": holding,
+        "present": cycle.present, "command": cycle.command,
+        "tip": cycle.tip, "error": cycle.error, "clearance": cycle.clearance,
+        "present_clearance": cycle.present_clearance,
+        "work_ms": round(cycle.work_s * 1000, 4),
+    }
+    if refused:
+        record["refused"] = refused
+    if present_ticks is not None:
+        record["present_ticks"] = present_ticks
+        record["command_ticks"] = command_ticks
+    return record

@@ -1,33 +1,29 @@
 """Safety as policy: how every run ends, what stops motion, and who may use a port.
 
-- `ending(joints, on_exit)`: a context manager whose ``finally`` leaves the arm in the configured
-  state (``hold``: goals set to where the joints are; ``torque_off``) on a normal exit, Ctrl-C,
-  SIGTERM or any exception, and disarms the bus watchdog so a holding arm is not faulted later.
-- `sigterm_stops()`: SIGTERM raises `SafetyStop` in the main thread, so it unwinds through
-  the same ``finally`` as Ctrl-C instead of killing the process mid-write.
+- `ending(joints, on_exit)`: the one shutdown path, a context manager whose ``finally`` leaves
+  the arm in the configured state (``hold``: goals set to where the joints are; ``torque_off``)
+  on a normal exit, SIGINT, SIGTERM, SIGHUP or any exception, disarms the bus watchdog so a
+  holding arm is not faulted later, and reports why the run ended (the log's stop record).
+- `StopSignals`: SIGINT, SIGTERM and SIGHUP raise once in the main thread, so they unwind
+  through that ``finally`` instead of killing the process mid-write; later ones are ignored.
 - `check_in_range`: a joint outside its calibrated range stops motion with a one-line reason.
 - `target_breach`: a target point inside an obstacle (closer than the margin) is refused.
-- `PortLock`: an exclusive advisory lock per serial port, so a second armctl on the same port
-  is refused instead of interleaving packets with the first.
+- `PortLock` (from `armctl.hal.port`): an exclusive lock per serial port.
 """
 
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import math
-import os
-import re
 import signal
 import sys
-import tempfile
-from collections.abc import Iterator, Sequence
-from pathlib import Path
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol
 
 import numpy as np
 
-from armctl.errors import ArmctlError, HardwareError, InputError, SafetyStop
+from armctl.errors import ArmctlError, InputError, SafetyStop
+from armctl.hal.port import PortLock as PortLock  # the lock lives with the port it guards
 from armctl.kinematics.obstacles import Circle, HalfPlane, Obstacle, Segment
 
 ON_EXIT = ("hold", "torque_off")
@@ -42,20 +38,105 @@ class Joints(Protocol):
     def read_positions(self) -> np.ndarray: ...
     def write_goals(self, q: np.ndarray) -> np.ndarray: ...
     def disable(self) -> None: ...
+    def disarm_watchdog(self) -> None: ...
+
+
+def describe(exc: BaseException) -> str:
+    """An exception as the reason a run ended, for the log's stop record."""
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted (SIGINT)"
+    if isinstance(exc, ArmctlError):
+        return str(exc)
+    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+
+
+class StopSignals:
+    """SIGINT, SIGTERM and SIGHUP as exceptions in the main thread, once.
+
+    The first signal raises where the program is (SIGINT as KeyboardInterrupt, the CLI's exit
+    130; SIGTERM and SIGHUP as `SafetyStop`, exit 1), so it unwinds through the same ``finally``
+    as any error. Every later one is ignored: a second Ctrl-C while the arm is being settled must
+    not cut the settling short or print a traceback. Inside `shield()` (the settling itself) even
+    a first signal only marks the run stopped and is raised when the shield lifts. Outside the
+    main thread (a UI's worker, say) Python cannot install handlers: a no-op there.
+    """
+
+    SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
+                    if hasattr(signal, name))
+
+    def __init__(self) -> None:
+        self.fired: int | None = None
+        self._raised = False
+        self._shielded = 0
+        self._previous: dict[int, Any] = {}
+
+    def _error(self, signum: int) -> BaseException:
+        self._raised = True
+        if signum == signal.SIGINT:
+            return KeyboardInterrupt()
+        return SafetyStop(f"stopped by {signal.Signals(signum).name}")
+
+    def _handler(self, signum: int, frame: object) -> None:
+        if self.fired is not None:
+            return  # the run is already ending
+        self.fired = signum
+        if not self._shielded:
+            raise self._error(signum)
+
+    @contextlib.contextmanager
+    def shield(self) -> Iterator[None]:
+        """Signals are held off for the duration; the first is raised afterwards."""
+        self._shielded += 1
+        try:
+            yield
+        finally:
+            self._shielded -= 1
+        if not self._shielded and self.fired is not None and not self._raised:
+            raise self._error(self.fired)
+
+    def __enter__(self) -> StopSignals:
+        try:
+            for signum in self.SIGNALS:
+                self._previous[signum] = signal.signal(signum, self._handler)
+        except ValueError:  # not the main thread
+            self._previous.clear()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous)
+        self._previous.clear()
 
 
 @contextlib.contextmanager
-def ending(joints: Any, on_exit: str, *, report: Any = None) -> Iterator[None]:
-    """Run the body; whatever happens, leave the arm in `on_exit` state."""
+def ending(joints: Joints, on_exit: str, *, report: Callable[[str], None] | None = None,
+           signals: StopSignals | None = None,
+           on_end: Callable[[str, str], None] | None = None) -> Iterator[StopSignals]:
+    """The one shutdown path: run the body; whatever ends it (a normal finish, an exception,
+    SIGINT, SIGTERM, SIGHUP, a second Ctrl-C), leave the arm in `on_exit` state with signals held
+    off, then call ``on_end(reason, what_was_done)`` (the log's stop record). ``reason`` is
+    "done" after a normal finish. ``signals``: an outer `StopSignals` to use (one is made and
+    installed for the body otherwise)."""
     if on_exit not in ON_EXIT:
         raise InputError(f"control.on_exit: {on_exit!r} is not one of {', '.join(ON_EXIT)}")
-    try:
-        yield
-    finally:
-        settle_arm(joints, on_exit, report=report)
+    with contextlib.ExitStack() as stack:
+        if signals is None:
+            signals = stack.enter_context(StopSignals())
+        reason = "done"
+        try:
+            yield signals
+        except BaseException as exc:
+            reason = describe(exc)
+            raise
+        finally:
+            with signals.shield():
+                done = settle_arm(joints, on_exit, report=report)
+                if on_end is not None:
+                    on_end(reason, done)
 
 
-def settle_arm(joints: Any, on_exit: str, *, report: Any = None) -> str:
+def settle_arm(joints: Joints, on_exit: str, *, report: Callable[[str], None] | None = None
+               ) -> str:
     """Put the arm in its exit state now; returns what was done. Never raises an ArmctlError:
     it runs inside ``finally`` and must not hide the error that got us here."""
     done = []
@@ -81,23 +162,6 @@ def settle_arm(joints: Any, on_exit: str, *, report: Any = None) -> str:
     if report is not None:
         report(message)
     return message
-
-
-@contextlib.contextmanager
-def sigterm_stops() -> Iterator[None]:
-    """Turn SIGTERM into a `SafetyStop` for the duration (main thread only; no-op elsewhere)."""
-    def handler(signum: int, frame: object) -> None:
-        raise SafetyStop("stopped by SIGTERM")
-
-    try:
-        previous = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def check_in_range(q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
@@ -143,57 +207,6 @@ def target_breach(point: Sequence[float], obstacles: Sequence[Obstacle], margin:
             return (f"target ({point[0]:.3f}, {point[1]:.3f}) is {gap * 1000:.0f} mm from "
                     f"obstacle {k} ({kind}), closer than the {margin * 1000:.0f} mm margin")
     return None
-
-
-def _lock_dir() -> Path:
-    runtime = os.environ.get("XDG_RUNTIME_DIR")
-    if runtime and os.path.isdir(runtime):
-        return Path(runtime)
-    return Path(tempfile.gettempdir())
-
-
-class PortLock:
-    """An exclusive lock on a serial port for the life of one controller.
-
-    `flock` on a file named after the port's real path: the kernel releases it when the process
-    dies, so a crash never leaves a stale lock. In-process simulated ports (``sim``) are private to
-    their process and need no lock.
-    """
-
-    def __init__(self, port: str, directory: str | os.PathLike[str] | None = None) -> None:
-        self.port = port
-        self._fd: int | None = None
-        if port == "sim":
-            return
-        real = os.path.realpath(port)
-        name = "armctl-" + re.sub(r"[^A-Za-z0-9_.-]", "_", real.strip("/")) + ".lock"
-        self.path = Path(directory) if directory is not None else _lock_dir()
-        self.path = self.path / name
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.read(fd, 32).decode(errors="replace").strip() or "another process"
-            os.close(fd)
-            raise HardwareError(
-                f"port {port} is in use by another armctl (pid {holder}); stop that one first"
-            ) from None
-        os.ftruncate(fd, 0)
-        os.write(fd, str(os.getpid()).encode())
-        self._fd = fd
-
-    def release(self) -> None:
-        if self._fd is not None:
-            with contextlib.suppress(OSError):
-                os.ftruncate(self._fd, 0)
-            os.close(self._fd)
-            self._fd = None
-
-    def __enter__(self) -> PortLock:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.release()
 
 
 def warn(message: str) -> None:

@@ -1,25 +1,26 @@
 """One controlled session on an arm: lock the port, connect, enable, run, always end safely.
 
 Every command that moves servos (`move`, `home`, `teleop`, `demo`, `bench control`) goes through
-`session`, so the policy is in one place: a second instance on the same port is refused, SIGTERM
-unwinds like Ctrl-C, and whatever happens the arm ends in ``control.on_exit`` state, the log is
-closed and the port released.
+`session`, so the policy is in one place: a second instance on the same port is refused (the
+HAL's `open_locked`), SIGINT, SIGTERM and SIGHUP unwind like any error (a second Ctrl-C is
+ignored), and whatever happens the planner's worker stops, the arm ends in ``control.on_exit``
+state, the log ends with a ``stop`` record naming the reason ("done" after a normal finish) and
+the port and its lock are released.
 """
 
 from __future__ import annotations
 
 import contextlib
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
 
+from armctl.clock import Clock, SteppedClock
 from armctl.config import ArmConfig
 from armctl.control.limits import MotionLimits
 from armctl.control.log import CycleLog
 from armctl.control.loop import Controller
-from armctl.control.safety import PortLock, ending, sigterm_stops, warn
-from armctl.errors import ArmctlError
+from armctl.control.safety import StopSignals, ending, warn
 
 
 class PacedClock:
@@ -31,7 +32,9 @@ class PacedClock:
     time that really passed, however late a cycle runs.
     """
 
-    def __init__(self, inner: Any) -> None:
+    simulated = False
+
+    def __init__(self, inner: SteppedClock) -> None:
         self.inner = inner
         self._offset = inner.now() - time.monotonic()
 
@@ -54,42 +57,42 @@ def session(
     log_path: str | Path | None = None,
     realtime: bool = False,
     quiet: bool = True,
-    sim_positions: Any = None,
-    report: Any = warn,
+    sim_positions: Sequence[int] | None = None,
+    report: Callable[[str], None] = warn,
 ) -> Iterator[Controller]:
     """A running controller on the arm of `config` (torque on); see the module docstring.
 
     ``realtime`` paces a simulated arm to the wall clock (hardware always runs on it).
-    ``log_path`` overrides ``control.log``.
+    ``log_path`` overrides ``control.log``. ``report`` gets the one line saying how the arm was
+    left (unless ``quiet``).
     """
     from armctl.hal.arm import connect
 
     config = config.with_port(port)
     control = config.control
     log_file = log_path if log_path is not None else control.log
-    with contextlib.ExitStack() as stack:
-        stack.enter_context(PortLock(config.bus.port))
-        stack.enter_context(sigterm_stops())
-        joints = connect(config, quiet=quiet, sim_positions=sim_positions)
+    with StopSignals() as signals, contextlib.ExitStack() as stack:
+        joints = connect(config, quiet=quiet, sim_positions=sim_positions)  # takes the lock
         stack.callback(joints.close, control.on_exit)
         log = stack.enter_context(CycleLog(log_file)) if log_file else None
-        # Exits run last-in first-out: the planner worker stops, then the arm is settled, then
-        # the log and the port close, then the lock is released.
-        stack.enter_context(ending(joints, control.on_exit,
-                                   report=None if quiet else report))
-        clock = PacedClock(joints.clock) if realtime and config.bus.is_sim else joints.clock
+        clock: Clock = (PacedClock(joints.clock)
+                        if realtime and isinstance(joints.clock, SteppedClock)
+                        else joints.clock)
         controller = Controller(
             joints, config.arm, config.obstacles, control.solver_settings(),
-            MotionLimits.of(config.arm.n, control.max_speed, control.max_accel),
+            MotionLimits.of(config.arm.n, control.max_speed, control.max_accel,
+                            control.max_jerk),
             control.rate_hz, clock=clock, log=log,
         )
+
+        def end(reason: str, done: str) -> None:
+            controller.log_event("stop", reason=reason, on_exit=control.on_exit, done=done)
+
+        # Exits run last-in first-out: the planner's worker stops, the arm is settled and the
+        # stop record written (signals held off), then the log closes, then the port and its
+        # lock are released.
+        stack.enter_context(ending(joints, control.on_exit, signals=signals, on_end=end,
+                                   report=None if quiet else report))
         stack.callback(controller.close)
         controller.enable_torque()
-        try:
-            yield controller
-        except (Exception, KeyboardInterrupt) as exc:
-            # The reason the run ended, as the last line of the log (it is flushed like the rest).
-            reason = str(exc) if isinstance(exc, ArmctlError) else (
-                f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__)
-            controller.log_event("stop", reason=reason)
-            raise
+        yield controller

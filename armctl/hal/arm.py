@@ -15,9 +15,9 @@ the jump-free start: goal := present first, then torque on.
 
 from __future__ import annotations
 
+import logging
 import math
 import sys
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,10 +26,11 @@ from typing import Protocol
 import numpy as np
 from dynamixel_sdk import PortHandler, Protocol2PacketHandler
 
+from armctl.clock import Clock, WallClock
 from armctl.errors import ArmctlError, CommError, ConfigError, InputError, SafetyStop
 from armctl.hal.bus import Bus, decode, decode_hardware_error, to_signed
 from armctl.hal.calibration import Calibration, check_against, load_calibration, nominal_calibration
-from armctl.hal.port import open_port
+from armctl.hal.port import open_locked
 from armctl.servo_models import ControlItem, ServoModel
 
 # e-manual (X series) units that the SDK's model files do not carry:
@@ -41,6 +42,8 @@ LOAD_UNIT_PERCENT = 0.1  # Present Load (126), XL430 family
 CURRENT_UNIT_MA = 1.0  # Present Current (126), XL330 family (the SDK's unit info: 1.0 raw)
 PROFILE_MAX_UNITS = 32767  # Profile Velocity (112) / Acceleration (108): 0..32767
 REBOOT_WAIT_S = 2.0  # how long a rebooted servo may take to answer again
+
+log = logging.getLogger(__name__)
 
 
 class ServoSetup(Protocol):
@@ -86,17 +89,6 @@ class ArmSetup(Protocol):
     def with_port(self, port: str | None) -> ArmSetup: ...
 
 
-class WallClock:
-    """Real time for hardware: the same ``now()``/``sleep(dt)`` as the simulator's SimClock."""
-
-    def now(self) -> float:
-        return time.monotonic()
-
-    def sleep(self, dt: float) -> None:
-        if dt > 0:
-            time.sleep(dt)
-
-
 @dataclass(frozen=True)
 class ServoStatus:
     """One servo's health, read by `JointArm.status()` (not every cycle)."""
@@ -116,11 +108,12 @@ class JointArm:
     """An arm of servos on one bus, in link order, in radians."""
 
     def __init__(self, config: ArmSetup, port: PortHandler, calibration: Calibration,
-                 clock=None, handler: Protocol2PacketHandler | None = None) -> None:
+                 clock: Clock | None = None, handler: Protocol2PacketHandler | None = None
+                 ) -> None:
         self.config = config
-        self.port = port
+        self.port: PortHandler | None = port
         self.calibration = calibration
-        self.clock = clock if clock is not None else WallClock()
+        self.clock: Clock = clock if clock is not None else WallClock()
         self.ids = calibration.ids
         self.links = tuple(j.link for j in calibration.joints)
         self.models = {j.id: j.model for j in calibration.joints}
@@ -364,7 +357,7 @@ class JointArm:
                 self.disable()
         except Exception as exc:  # noqa: BLE001 - closing must not mask the original failure
             if not unwinding:
-                print(f"armctl: while closing the arm: {exc}", file=sys.stderr)
+                log.warning("while closing the arm: %s", exc)
         finally:
             try:
                 self.port.closePort()
@@ -439,9 +432,9 @@ def connect(config: ArmSetup, port: str | None = None, *, calibration: Calibrati
     if calibration is None:
         calibration = calibration_for(config)
         if calibration.nominal and not quiet:
-            print(f"armctl: {config.name}: no calibration file, using the nominal calibration "
-                  "(zero at each model's zero tick, direction +1, range from the link limits)",
-                  file=sys.stderr)
+            log.warning("%s: no calibration file, using the nominal calibration (zero at each "
+                        "model's zero tick, direction +1, range from the link limits)",
+                        config.name)
     if [j.id for j in calibration.joints] != list(config.ids):
         raise ConfigError(f"{config.where}: servos: IDs {list(config.ids)} do not match the "
                           f"calibration's {[j.id for j in calibration.joints]}; recalibrate")
@@ -450,7 +443,7 @@ def connect(config: ArmSetup, port: str | None = None, *, calibration: Calibrati
     if bus.is_sim and positions is None:
         positions = [j.zero_tick if j.contains_tick(j.zero_tick) else (j.min_tick + j.max_tick) // 2
                      for j in calibration.joints]
-    handle = open_port(bus.port, bus.baudrate, latency_timer_ms=bus.latency_timer_ms,
+    handle = open_locked(bus.port, bus.baudrate, latency_timer_ms=bus.latency_timer_ms,
                        timeout_ms=bus.timeout_ms,
                        servos=[(s.id, s.model.name) for s in config.servos], positions=positions)
     clock = _clock_of(handle)
@@ -465,7 +458,7 @@ def connect(config: ArmSetup, port: str | None = None, *, calibration: Calibrati
     return arm
 
 
-def _clock_of(port: PortHandler):
+def _clock_of(port: PortHandler) -> Clock:
     clock = getattr(port, "clock", None)
     if clock is None:
         chain = getattr(port, "chain", None)

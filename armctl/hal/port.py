@@ -15,17 +15,24 @@ latency would turn every read into a timeout.
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import fcntl
+import logging
 import os
+import re
 import stat
-import sys
+import tempfile
 from collections.abc import Sequence
 from functools import cache
 from pathlib import Path
 
 from dynamixel_sdk import PortHandler
 
-from armctl.errors import CommError, InputError
+from armctl.clock import Clock
+from armctl.errors import CommError, HardwareError, InputError
+
+log = logging.getLogger(__name__)
 
 SIM = "sim"
 
@@ -43,7 +50,70 @@ class _Timing:
 
 
 class SerialPort(_Timing, PortHandler):
-    """The SDK's serial PortHandler with configurable timing."""
+    """The SDK's serial PortHandler with configurable timing; ``closePort`` also releases the
+    port's lock when `open_locked` took one."""
+
+    lock: PortLock | None = None
+
+    def closePort(self) -> None:  # noqa: N802 (SDK's name)
+        try:
+            super().closePort()
+        finally:
+            if self.lock is not None:
+                self.lock.release()
+                self.lock = None
+
+
+def _lock_dir() -> Path:
+    runtime = os.environ.get("XDG_RUNTIME_DIR")
+    if runtime and os.path.isdir(runtime):
+        return Path(runtime)
+    return Path(tempfile.gettempdir())
+
+
+class PortLock:
+    """An exclusive lock on a serial port, so a second armctl on it is refused instead of
+    interleaving packets with the first.
+
+    `flock` on a file named after the port's real path, held through one descriptor opened
+    ``O_CLOEXEC`` in this process only: the kernel drops the lock when the process dies (kill -9
+    included), and no child ever holds a copy (the planner's worker is spawned, not forked, so it
+    inherits no descriptor). In-process simulated ports (``sim``) are private and need none.
+    """
+
+    def __init__(self, port: str, directory: str | os.PathLike[str] | None = None) -> None:
+        self.port = port
+        self._fd: int | None = None
+        if port == SIM:
+            return
+        real = os.path.realpath(port)
+        name = "armctl-" + re.sub(r"[^A-Za-z0-9_.-]", "_", real.strip("/")) + ".lock"
+        self.path = (Path(directory) if directory is not None else _lock_dir()) / name
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip() or "another process"
+            os.close(fd)
+            raise HardwareError(
+                f"port {port} is in use by another armctl (pid {holder}); stop that one first"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        self._fd = fd
+
+    def release(self) -> None:
+        if self._fd is not None:
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fd, 0)
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> PortLock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
 
 
 @cache
@@ -94,7 +164,7 @@ def open_port(
     timeout_ms: float = 2.0,
     servos: Sequence[tuple[int, str]] = (),
     positions: Sequence[int] | None = None,
-    clock=None,
+    clock: Clock | None = None,
 ) -> PortHandler:
     """Open ``name`` at ``baudrate`` and return the PortHandler.
 
@@ -118,10 +188,10 @@ def open_port(
         port = SerialPort(name)
         actual = adapter_latency_ms(name)
         if actual is not None and actual > latency_timer_ms:
-            print(f"armctl: {name}'s latency timer is {actual:g} ms, longer than the configured "
-                  f"{latency_timer_ms:g} ms; using {actual:g} (lower it with: echo 1 | sudo tee "
-                  f"/sys/bus/usb-serial/devices/{Path(name).resolve().name}/latency_timer)",
-                  file=sys.stderr)
+            log.warning("%s's latency timer is %g ms, longer than the configured %g ms; using "
+                        "%g (lower it with: echo 1 | sudo tee /sys/bus/usb-serial/devices/%s/"
+                        "latency_timer)", name, actual, latency_timer_ms, actual,
+                        Path(name).resolve().name)
             latency_timer_ms = actual
     port.latency_timer_ms = float(latency_timer_ms)
     port.timeout_ms = float(timeout_ms)
@@ -144,4 +214,22 @@ def open_port(
                         "use it (the dialout group on Linux)") from None
     if not opened:
         raise CommError(f"cannot open {name} at {baudrate} baud")
+    return port
+
+
+def open_locked(name: str, baudrate: int = 1_000_000, **options: object) -> PortHandler:
+    """`open_port` under the port's `PortLock`: what every command that talks to servos calls
+    (move, home, teleop, demo, scan, calibrate, setup, doctor). The lock is taken before the
+    port opens (a refused second armctl never touches the bus) and released by the port's
+    ``closePort``; a port that fails to open releases it at once."""
+    lock = PortLock(name)
+    try:
+        port = open_port(name, baudrate, **options)  # type: ignore[arg-type]
+    except BaseException:
+        lock.release()
+        raise
+    if isinstance(port, SerialPort):
+        port.lock = lock
+    else:
+        lock.release()  # "sim": nothing to lock
     return port

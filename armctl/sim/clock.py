@@ -8,17 +8,15 @@ deterministically without real waiting. Everything in `armctl.sim` asks a clock 
 from __future__ import annotations
 
 import time
-from typing import Protocol
 
-
-class Clock(Protocol):
-    def now(self) -> float: ...
-
-    def sleep(self, dt: float) -> None: ...
+# The one Clock protocol, shared with the HAL and the controller (re-exported here).
+from armctl.clock import Clock as Clock
 
 
 class SimClock:
     """Simulated time in seconds; ``sleep(dt)`` advances it instantly. Never goes backwards."""
+
+    simulated = True
 
     def __init__(self, start: float = 0.0) -> None:
         self._now = float(start)
@@ -41,6 +39,8 @@ class SimClock:
 
 class WallClock:
     """Real monotonic time, for the pseudo-terminal transport where real tools talk to us."""
+
+    simulated = False
 
     def __init__(self) -> None:
         self._origin = time.monotonic()

@@ -1,0 +1,75 @@
+"""The planner's worker: a process of its own that dies with the controller and holds nothing.
+
+Why a process: the planner is seconds of numerics (a thread would share the GIL with the loop
+and starve it of cycles, and the bus watchdog would fire). Why *spawned*, not forked: a forked
+child inherits every descriptor of its parent, the port lock, the serial port and the log among
+them, and a child that outlived a kill -9 of its parent kept the port locked for every later
+armctl. A spawned child starts from a fresh interpreter that inherits nothing but its pipes
+(Python opens descriptors non-inheritable, PEP 446). On Linux it also asks the kernel for
+SIGKILL when its parent dies (``prctl(PR_SET_PDEATHSIG)``), so it never outlives the
+controller, however that ends.
+
+On simulated time there is nothing to keep alive while the planner thinks: `PlannerWorker` is
+only used on a wall clock.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import ctypes
+import ctypes.util
+import multiprocessing
+import os
+import signal
+import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from armctl.kinematics.solve import Problem, Result
+
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def _die_with(parent: int) -> None:
+    """In the worker: SIGKILL when the parent dies (Linux); Ctrl-C at the terminal reaches the
+    whole process group and SIGTERM is how `close` stops it: neither may print a traceback."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(0)
+
+
+def _solve(problem: Problem) -> Result:
+    from armctl.kinematics.solve import solve
+
+    return solve(problem, path=True)
+
+
+class PlannerWorker:
+    """One spawned worker process, started on first use and kept for the controller's life (it
+    compiles, or loads from numba's cache, its kernels once)."""
+
+    def __init__(self) -> None:
+        self._pool: concurrent.futures.ProcessPoolExecutor | None = None
+
+    def submit(self, problem: Problem) -> concurrent.futures.Future[Result]:
+        """Plan `problem` (``solve(problem, path=True)``) in the worker."""
+        if self._pool is None:
+            self._pool = concurrent.futures.ProcessPoolExecutor(
+                max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_die_with, initargs=(os.getpid(),))
+        return self._pool.submit(_solve, problem)
+
+    def close(self) -> None:
+        """Stop the worker; a plan still running is abandoned, not waited for."""
+        if self._pool is None:
+            return
+        # ProcessPoolExecutor has no public terminate before Python 3.14; the interpreter would
+        # otherwise join a process still planning at exit.
+        for process in list(getattr(self._pool, "_processes", {}).values()):
+            process.terminate()
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        self._pool = None

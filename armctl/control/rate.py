@@ -1,0 +1,62 @@
+"""Rate keeping: a deadline every period on the controller's clock, overruns counted not burst.
+
+Why its own piece: the cycle does the work, this decides when the next one starts and how well
+the rate was kept (`LoopStats`), on the wall clock or the simulated one alike.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from armctl.clock import Clock
+
+
+class LoopStats(NamedTuple):
+    """How well the loop kept its rate: achieved rate over the run, worst cycle and overruns."""
+
+    cycles: int
+    elapsed_s: float
+    rate_hz: float
+    worst_cycle_s: float
+    median_cycle_s: float
+    overruns: int
+
+
+class Pacer:
+    """Deadlines ``period`` apart from `start`; `wait` sleeps until the next one. A cycle that
+    ran past its deadline is an overrun: the ticks it missed are skipped, not made up in a
+    burst of back-to-back cycles."""
+
+    def __init__(self, clock: Clock, period: float) -> None:
+        self.clock = clock
+        self.period = period
+        self.overruns = 0
+        self._t0 = clock.now()
+        self._deadline = self._t0
+        self._work: list[float] = []
+
+    def start(self) -> None:
+        self._t0 = self.clock.now()
+        self._deadline = self._t0
+
+    def wait(self, work_s: float) -> None:
+        """Count the cycle that took ``work_s`` of host time and sleep until the next tick."""
+        self._work.append(work_s)
+        self._deadline += self.period
+        now = self.clock.now()
+        if now > self._deadline:
+            self.overruns += 1
+            missed = math.floor((now - self._deadline) / self.period) + 1
+            self._deadline += missed * self.period
+        self.clock.sleep(self._deadline - now)
+
+    def stats(self) -> LoopStats:
+        cycles = len(self._work)
+        elapsed = self.clock.now() - self._t0
+        rate = cycles / elapsed if elapsed > 0 else 0.0
+        work = np.asarray(self._work) if self._work else np.zeros(1)
+        return LoopStats(cycles, elapsed, rate, float(work.max()), float(np.median(work)),
+                         self.overruns)
