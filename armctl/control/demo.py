@@ -53,7 +53,7 @@ def tour(arm: Arm, obstacles: Sequence[Obstacle], margin: float) -> list[tuple[f
 
 
 def drive_tour(ctl: Controller, points: Sequence[tuple[float, float]], tolerance: float,
-               *, timeout_s: float = 8.0, echo: bool = True) -> tuple[list[Waypoint],
+               *, timeout_s: float = 15.0, echo: bool = True) -> tuple[list[Waypoint],
                                                                   list[np.ndarray]]:
     """Visit every point; returns a line's worth per waypoint and the joint path (every cycle)."""
     path: list[np.ndarray] = []

@@ -57,8 +57,9 @@ from armctl.kinematics.targets import Target, resolve_holds, wrap_angle
 # A command this far (rad, max-norm) from the reading means the servos are still catching up.
 TRACKING_TOLERANCE = 0.01
 # Commands that would take the clearance below this fraction of the margin (and closer than the
-# arm already is) are refused. The avoidance keeps the full margin; this guards every other case
-# (avoidance switched off in teleop, per-joint limiting cutting a corner).
+# arm already is) are refused. The avoidance keeps the full margin and the loop brakes before a
+# command cuts inside it; this guards every other case (avoidance switched off in teleop, a
+# brake that cannot stop in time).
 GUARD_FRACTION = 0.8
 # The servos' own Profile Velocity/Acceleration when the host shapes the motion: this much looser
 # than the loop's limits, never off. The host's Ruckig stream is already time-optimal within the
@@ -351,12 +352,22 @@ class Controller:
         else:
             goal = np.asarray(self._solver(self.q_cmd, self.targets), dtype=float)
             t_ik = time.perf_counter()
+            before = shaper.state()
             step = shaper.toward(goal)
         t_shape = time.perf_counter()
         clearance = math.inf
         refused = False
         if self._clearance is not None:
             clearance = self._clearance(step.q)
+            if clearance < self.settings.margin and not (self.holding or self.joint_path):
+                # The IK vetted the straight step to its goal; the jerk-limited command cannot
+                # turn onto it at once and would cut inside the margin. Brake instead (within
+                # the limits), and let the IK steer again from where the command comes to rest.
+                now = self._clearance(self.q_cmd)
+                if clearance < now:
+                    shaper.restore(before)
+                    step = shaper.brake()
+                    clearance = self._clearance(step.q)
             if clearance < self.settings.margin * GUARD_FRACTION:
                 now = self._clearance(self.q_cmd)
                 if clearance < now:

@@ -82,6 +82,15 @@ class Shaper:
         self._a = list(self._zero)
         self._seg = None
 
+    def state(self) -> tuple[list[float], list[float], list[float]]:
+        """The command's position, velocity and acceleration, to `restore` after a step that
+        turned out unwanted (the loop's clearance check)."""
+        return self._q, self._v, self._a
+
+    def restore(self, state: tuple[list[float], list[float], list[float]]) -> None:
+        self._q, self._v, self._a = state
+        self._seg = None
+
     @property
     def q(self) -> np.ndarray:
         return np.array(self._q)

@@ -30,7 +30,7 @@ from armctl.clock import Clock, WallClock
 from armctl.errors import ArmctlError, CommError, ConfigError, InputError, SafetyStop
 from armctl.hal.bus import Bus, decode, decode_hardware_error, to_signed
 from armctl.hal.calibration import Calibration, check_against, load_calibration, nominal_calibration
-from armctl.hal.port import open_locked
+from armctl.hal.port import PortLock, open_locked
 from armctl.servo_models import ControlItem, ServoModel
 
 # e-manual (X series) units that the SDK's model files do not carry:
@@ -429,6 +429,17 @@ def connect(config: ArmSetup, port: str | None = None, *, calibration: Calibrati
     config = config.with_port(port)
     for name in SYNCED_ITEMS:
         shared_item([s.model for s in config.servos], name, config.where)
+    lock = PortLock(config.bus.port)  # first: a second armctl is told so before anything else
+    try:
+        return _connect(config, lock, calibration, quiet, sim_positions, handler)
+    except BaseException:
+        lock.release()
+        raise
+
+
+def _connect(config: ArmSetup, lock: PortLock, calibration: Calibration | None, quiet: bool,
+             sim_positions: Sequence[int] | None,
+             handler: Protocol2PacketHandler | None) -> JointArm:
     if calibration is None:
         calibration = calibration_for(config)
         if calibration.nominal and not quiet:
@@ -443,7 +454,7 @@ def connect(config: ArmSetup, port: str | None = None, *, calibration: Calibrati
     if bus.is_sim and positions is None:
         positions = [j.zero_tick if j.contains_tick(j.zero_tick) else (j.min_tick + j.max_tick) // 2
                      for j in calibration.joints]
-    handle = open_locked(bus.port, bus.baudrate, latency_timer_ms=bus.latency_timer_ms,
+    handle = open_locked(bus.port, bus.baudrate, lock=lock, latency_timer_ms=bus.latency_timer_ms,
                        timeout_ms=bus.timeout_ms,
                        servos=[(s.id, s.model.name) for s in config.servos], positions=positions)
     clock = _clock_of(handle)

@@ -217,12 +217,15 @@ def open_port(
     return port
 
 
-def open_locked(name: str, baudrate: int = 1_000_000, **options: object) -> PortHandler:
+def open_locked(name: str, baudrate: int = 1_000_000, *, lock: PortLock | None = None,
+                **options: object) -> PortHandler:
     """`open_port` under the port's `PortLock`: what every command that talks to servos calls
     (move, home, teleop, demo, scan, calibrate, setup, doctor). The lock is taken before the
-    port opens (a refused second armctl never touches the bus) and released by the port's
-    ``closePort``; a port that fails to open releases it at once."""
-    lock = PortLock(name)
+    port opens (a refused second armctl never touches the bus; pass ``lock`` when it was taken
+    earlier still) and released by the port's ``closePort``; a port that fails to open releases
+    it at once."""
+    if lock is None:
+        lock = PortLock(name)
     try:
         port = open_port(name, baudrate, **options)  # type: ignore[arg-type]
     except BaseException:

@@ -75,7 +75,7 @@ def test_the_log_holds_the_ticks_read_and_sent_not_angles_converted_back(config,
 
 
 def test_ten_second_move_in_simulated_time(config):
-    slow = replace(config, control=replace(config.control, max_speed=0.25, max_accel=1.0))
+    slow = replace(config, control=replace(config.control, max_speed=0.2, max_accel=1.0))
     with session(no_obstacles(slow), "sim") as ctl:
         result = ctl.move_to([Target(TIP, (-0.05, 0.20))], slow.control.tolerance,
                              timeout_s=60)
@@ -127,6 +127,7 @@ def test_target_change_mid_move_takes_effect_next_cycle(config):
             if change:
                 ctl.set_tip_target(*new)
             cyc = ctl.cycle()
+            command = ctl.q_cmd.copy()
             if change:  # nothing but cycling from here: no move_to re-setting the target
                 for _ in range(3000):
                     if ctl.settled(cfg.control.tolerance):
@@ -134,12 +135,13 @@ def test_target_change_mid_move_takes_effect_next_cycle(config):
                     ctl.cycle()
                 assert ctl.settled(cfg.control.tolerance)
                 assert math.dist(tip_of(ctl.last.present), new) <= cfg.control.tolerance
-            return cyc
+            return cyc, command
 
-    kept, changed = next_cycle(False), next_cycle(True)
-    # The very next command already heads for the new target instead of the old one.
-    assert not np.array_equal(changed.command, kept.command)
-    assert math.dist(tip_of(changed.command), new) < math.dist(tip_of(kept.command), new)
+    (kept, kept_q), (changed, changed_q) = next_cycle(False), next_cycle(True)
+    # The very next command already heads for the new target instead of the old one. Jerk-
+    # limited, it turns by well under a tick in one cycle: compare the continuous command.
+    assert not np.array_equal(changed_q, kept_q)
+    assert math.dist(tip_of(changed_q), new) < math.dist(tip_of(kept_q), new)
     assert changed.error == pytest.approx(math.dist(changed.tip, new), abs=1e-12)
 
 

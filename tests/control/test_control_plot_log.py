@@ -25,7 +25,7 @@ def test_a_move_log_plots(tmp_path):
     assert is_cycle_log(log)
     out = tmp_path / "run.png"
     summary = plot_log(log, out)
-    assert "80 cycles" in summary and "1 events" in summary
+    assert "80 cycles" in summary and "3 events" in summary  # start, note, stop
     assert out.read_bytes()[:4] == b"\x89PNG"
 
 

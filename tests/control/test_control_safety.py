@@ -1,4 +1,5 @@
-"""The safety policy on its own: exit states, SIGTERM, range checks, target refusal, port lock."""
+"""The safety policy on its own: exit states, stop signals, range checks, target refusal, port
+lock."""
 
 from __future__ import annotations
 
@@ -8,14 +9,9 @@ import signal
 import numpy as np
 import pytest
 
-from armctl.control.safety import (
-    PortLock,
-    check_in_range,
-    ending,
-    sigterm_stops,
-    target_breach,
-)
+from armctl.control.safety import StopSignals, check_in_range, ending, target_breach
 from armctl.errors import CommError, HardwareError, SafetyStop
+from armctl.hal.port import PortLock
 from armctl.kinematics.obstacles import Circle, HalfPlane, Segment
 
 
@@ -70,13 +66,44 @@ def test_dead_bus_does_not_hide_the_original_error():
     assert not joints.disabled  # the healthy servos keep holding their last goals
 
 
-def test_sigterm_unwinds_through_finally():
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP])
+def test_stop_signals_unwind_through_the_exit_policy_and_name_the_reason(signum):
     joints = RecordingJoints()
-    with pytest.raises(SafetyStop, match="SIGTERM"), sigterm_stops(), ending(joints, "torque_off"):
-        os.kill(os.getpid(), signal.SIGTERM)
+    ends: list[tuple[str, str]] = []
+    name = signal.Signals(signum).name
+    with pytest.raises(SafetyStop, match=name), \
+            ending(joints, "torque_off", on_end=lambda *end: ends.append(end)):
+        os.kill(os.getpid(), signum)
         signal.sigtimedwait([], 0)  # let the handler run
     assert joints.disabled
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    assert ends == [(f"stopped by {name}", "torque off")]
+    assert signal.getsignal(signum) is signal.SIG_DFL
+
+
+def test_a_second_ctrl_c_while_settling_is_ignored():
+    """The first Ctrl-C unwinds; one more while the arm is being settled must neither cut the
+    settling short nor raise from inside it."""
+    class Impatient(RecordingJoints):
+        def read_positions(self) -> np.ndarray:
+            os.kill(os.getpid(), signal.SIGINT)  # the user presses Ctrl-C again
+            signal.sigtimedwait([], 0)
+            return self.q
+
+    joints = Impatient()
+    ends: list[tuple[str, str]] = []
+    with pytest.raises(KeyboardInterrupt), \
+            ending(joints, "hold", on_end=lambda *end: ends.append(end)):
+        os.kill(os.getpid(), signal.SIGINT)
+        signal.sigtimedwait([], 0)
+    np.testing.assert_array_equal(joints.goals[-1], joints.q)  # it still settled: holding
+    assert ends == [("interrupted (SIGINT)", "holding")]
+
+
+def test_a_normal_finish_is_reported_as_done():
+    ends: list[tuple[str, str]] = []
+    with ending(RecordingJoints(), "hold", on_end=lambda *end: ends.append(end)) as signals:
+        assert isinstance(signals, StopSignals)
+    assert ends == [("done", "holding")]
 
 
 def test_joint_outside_range_is_named():

@@ -107,4 +107,4 @@ def test_ctrl_c_in_a_small_terminal_ends_holding_with_one_line(tmp_path):
     assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 130
     assert b"Traceback" not in bytes(seen)
     last = list(read_log(log))[-1]
-    assert last["event"] == "stop" and last["reason"] == "KeyboardInterrupt"
+    assert last["event"] == "stop" and last["reason"] == "interrupted (SIGINT)"
