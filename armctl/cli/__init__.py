@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 from collections.abc import Sequence
 from typing import NoReturn
@@ -39,17 +40,44 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _OneLine(logging.Handler):
+    """The library's warnings (`logging`) as ``armctl: message`` lines on the stderr of the
+    moment (a test's captured one included)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            print(f"armctl: {record.getMessage()}", file=sys.stderr, flush=True)
+        except OSError:  # a terminal that hung up (SIGHUP): nobody to tell
+            pass
+
+
+def _log_to_stderr() -> None:
+    root = logging.getLogger("armctl")
+    if not any(isinstance(h, _OneLine) for h in root.handlers):
+        root.addHandler(_OneLine(logging.WARNING))
+        root.propagate = False
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    _log_to_stderr()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except ArmctlError as exc:
-        print(f"armctl {args.command}: {exc}", file=sys.stderr)
+        _say(f"armctl {args.command}: {exc}")
         return exc.exit_code
     except KeyboardInterrupt:
-        print(f"armctl {args.command}: interrupted", file=sys.stderr)
+        _say(f"armctl {args.command}: interrupted")
         return 130
     except BrokenPipeError:
         return 0
 
+
+
+def _say(line: str) -> None:
+    """The one line of an error; a terminal gone with SIGHUP must not turn it into a traceback."""
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except OSError:
+        pass

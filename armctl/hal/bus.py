@@ -338,21 +338,28 @@ class SyncReader:
             self.group.addParam(dxl_id)
 
     def _exchange(self, what: str, check: bool) -> _SyncRead:
-        """One GroupSyncRead, retried as a whole; alerts raise unless ``check`` is off."""
-        result = COMM_SUCCESS
+        """One GroupSyncRead; alerts raise unless ``check`` is off.
+
+        A lost or corrupt status costs only what is missing: the servos before it answered and
+        are kept; it and the ones after it (the SDK's reader consumed their statuses while it
+        waited for the lost one) are read again one by one, each with its own ``retries``. So
+        retries count per servo per cycle, and the servo named by the error is the one that
+        really stopped answering, not whichever status happened to be lost first."""
         group = self.group
-        for attempt in range(self.bus.retries + 1):
-            self.bus.port.is_using = False
-            try:
-                result = group.txRxPacket()
-            except _PORT_ERRORS as exc:
-                raise lost_port(self.bus.port, exc) from None
-            if result == COMM_SUCCESS:
-                self.bus.retried += attempt
-                break
-        else:
-            failed = group.failed_id if group.failed_id is not None else self.ids[0]
-            raise self.bus._comm_error(failed, what, result, self.bus.retries + 1)
+        self.bus.port.is_using = False
+        try:
+            result = group.txRxPacket()
+        except _PORT_ERRORS as exc:
+            raise lost_port(self.bus.port, exc) from None
+        if result != COMM_SUCCESS:
+            failed = group.failed_id
+            if failed is None:  # nothing was read at all (the packet did not go out)
+                raise self.bus._comm_error(self.ids[0], what, result, 1)
+            for dxl_id in self.ids[self.ids.index(failed):]:
+                data, error = self.read_one(dxl_id, what)
+                group.data_dict[dxl_id] = data
+                group.errors[dxl_id] = error
+            group.last_result = True
         if check:
             errors = group.errors
             for dxl_id in self.ids:
@@ -360,6 +367,16 @@ class SyncReader:
                 if error:  # check_error raises for any non-zero byte and ignores zero
                     self.bus.check_error(dxl_id, error, what)
         return group
+
+    def read_one(self, dxl_id: int, what: str) -> tuple[list[int], int]:
+        """This reader's register range from one servo (a plain READ, with the bus's retries):
+        the seam where a protocol without sync read (Protocol 1.0) reads its presents."""
+        bus = self.bus
+        item = self.item
+        data, error = bus._attempt(
+            dxl_id, what, lambda: bus.ph.readTxRx(bus.port, dxl_id, item.address, item.size))
+        bus.retried += 1
+        return list(data), error
 
     def raw(self, what: str = "a sync read", *, check: bool = True) -> dict[int, list[int]]:
         """ID -> the register bytes, retried as a whole; alerts raise unless ``check`` is off."""

@@ -183,14 +183,40 @@ def test_long_move_completes_under_five_percent_dropped_status(arm: JointArm) ->
     assert arm.port.chain.stats.dropped_status > 10
 
 
+def test_a_lost_status_is_read_again_from_that_servo_alone(arm: JointArm) -> None:
+    """One status lost in a sync read: the servos before it are kept, it and the ones after it
+    are read one by one; the reading is the same as without the loss."""
+    arm.enable()
+    clean = arm.read_positions()
+    chain = arm.port.chain
+    seen: list[int] = []
+    handle = chain.handle
+
+    def drop_first_of_servo_2(data: bytes, baudrate: int | None = None):
+        replies = handle(data, baudrate)
+        if not seen:
+            seen.append(1)
+            return [r for r in replies if r.servo_id != 2]
+        return replies
+
+    chain.handle = drop_first_of_servo_2
+    try:
+        before = arm.bus.retried
+        np.testing.assert_array_equal(arm.read_positions(), clean)
+    finally:
+        chain.handle = handle
+    assert arm.bus.retried - before == 2  # servos 2 and 3 re-read, servo 1 kept
+
+
 def test_unplugged_servo_raises_comm_error_naming_it(arm: JointArm) -> None:
     arm.enable()
     arm.port.chain.set_faults(Faults(unplugged=frozenset({3})))
     t0 = arm.clock.now()
     with pytest.raises(CommError, match=r"servo ID 3 \(joint 'hand'\) did not answer .* 4 tries"):
         arm.read_positions()
-    # 4 tries, each waiting the configured timeout: 2 x 1 ms latency + 2 ms slack + wire time
-    assert arm.clock.now() - t0 < 4 * 0.0045
+    # The sync read, then 4 tries of that servo alone, each waiting the configured timeout:
+    # 2 x 1 ms latency + 2 ms slack + wire time
+    assert arm.clock.now() - t0 < 5 * 0.0045
 
 
 def test_unplugged_bus_raises_comm_error(arm: JointArm) -> None:
@@ -202,19 +228,19 @@ def test_unplugged_bus_raises_comm_error(arm: JointArm) -> None:
 def test_connect_to_a_missing_servo_names_it(config) -> None:
     from armctl.hal import arm as arm_module
 
-    real_open = arm_module.open_port
+    real_open = arm_module.open_locked
 
     def open_without_3(*args, **kwargs):
         kwargs["servos"] = kwargs["servos"][:2]
         kwargs["positions"] = kwargs["positions"][:2]
         return real_open(*args, **kwargs)
 
-    arm_module.open_port = open_without_3
+    arm_module.open_locked = open_without_3
     try:
         with pytest.raises(CommError, match=r"servo ID 3 \(joint 'hand'\)"):
             connect(config, quiet=True)
     finally:
-        arm_module.open_port = real_open
+        arm_module.open_locked = real_open
 
 
 def test_watchdog_stops_servos_when_the_host_goes_quiet(arm: JointArm) -> None:
@@ -289,9 +315,9 @@ def test_calibrated_direction_and_zero_map_to_ticks(tmp_path: Path, config_facto
         arm.close(on_exit="torque_off")
 
 
-def test_nominal_calibration_is_announced(config, capsys) -> None:
+def test_nominal_calibration_is_announced(config, caplog) -> None:
     connect(config).close()
-    assert "nominal calibration" in capsys.readouterr().err
+    assert "nominal calibration" in caplog.text
 
 
 def test_enable_after_a_tripped_watchdog_clears_it_and_follows_goals_again(arm: JointArm) -> None:

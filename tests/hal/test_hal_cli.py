@@ -50,13 +50,13 @@ class Hand:
         self.prompts: list[str] = []
 
     def capture(self, monkeypatch) -> None:
-        real = arm_module.open_port
+        real = arm_module.open_locked
 
         def opening(*args, **kwargs):
             self.port = real(*args, **kwargs)
             return self.port
 
-        monkeypatch.setattr(arm_module, "open_port", opening)
+        monkeypatch.setattr(arm_module, "open_locked", opening)
 
     def _show(self, sid: int, tick: int) -> None:
         self.port.chain.servo(sid).set_present_ticks(tick)
