@@ -68,7 +68,7 @@ def _writable(out: Path) -> None:
 
 def cmd_scan(args: argparse.Namespace) -> int:
     from armctl.hal.bus import Bus
-    from armctl.hal.port import open_port
+    from armctl.hal.port import open_locked
 
     config = _config(args)
     for sid in args.reboot or ():
@@ -76,8 +76,8 @@ def cmd_scan(args: argparse.Namespace) -> int:
             raise InputError(f"--reboot {sid}: a servo ID is 0..{MAX_ID}")
     bus_cfg = config.bus
     bauds = args.baud or [bus_cfg.baudrate]
-    port = open_port(bus_cfg.port, bus_cfg.baudrate, latency_timer_ms=bus_cfg.latency_timer_ms,
-                     timeout_ms=bus_cfg.timeout_ms, servos=_sim_servos(config))
+    port = open_locked(bus_cfg.port, bus_cfg.baudrate, latency_timer_ms=bus_cfg.latency_timer_ms,
+                       timeout_ms=bus_cfg.timeout_ms, servos=_sim_servos(config))
     try:
         bus = Bus(port, retries=bus_cfg.retries)
         where = f"simulated servos of {config.name}" if bus_cfg.is_sim else bus_cfg.port
@@ -88,7 +88,7 @@ def cmd_scan(args: argparse.Namespace) -> int:
             for sid in args.reboot or ():
                 bus.reboot(sid)
                 print(f"rebooted servo ID {sid} at {baud} baud")
-            rows += [(baud, found) for found in bus.scan()]
+            rows += [(baud, found) for found in bus.scan(expected=config.ids)]
         print(f"scanned {where} at {', '.join(str(b) for b in bauds)} baud: "
               f"{len(rows)} servo{'s' if len(rows) != 1 else ''}")
         if rows:
@@ -99,6 +99,12 @@ def cmd_scan(args: argparse.Namespace) -> int:
         if not rows:
             print(f"armctl scan: no servo answered on {where}; check power and cabling, and try "
                   "other bauds (--baud 57600 --baud 1000000 ...)", file=sys.stderr)
+            return 1
+        missing = sorted(set(config.ids) - {found.id for _, found in rows})
+        if missing:
+            print(f"armctl scan: {config.where} expects servo ID {', '.join(map(str, missing))}, "
+                  "which did not answer; check its cable, power, ID and baud rate",
+                  file=sys.stderr)
             return 1
         return 0
     finally:
@@ -116,6 +122,7 @@ def _ask(prompt: str) -> str:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
+    from armctl.control.safety import ending
     from armctl.hal.arm import connect, nominal_for
     from armctl.hal.calibrate import calibrate
     from armctl.hal.calibration import calibration_to_dict, save_calibration
@@ -128,11 +135,14 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     else:
         out = Path("calib") / f"{config.name}.yaml"
     _writable(out)  # before the user walks the arm through its range, not after
-    arm = connect(config, calibration=nominal_for(config), quiet=True)
+    arm = connect(config, calibration=nominal_for(config), quiet=True)  # takes the port's lock
     try:
-        live = (lambda text: print(f"\r{text}   ", end="", flush=True)) \
-            if sys.stdout.isatty() else None
-        result = calibrate(arm, _ask, print, show=live)
+        # The one shutdown path, as for every command that enables torque: SIGINT, SIGTERM,
+        # SIGHUP or an error leave every servo torque-off, without a traceback.
+        with ending(arm, "torque_off"):
+            live = (lambda text: print(f"\r{text}   ", end="", flush=True)) \
+                if sys.stdout.isatty() else None
+            result = calibrate(arm, _ask, print, show=live)
     finally:
         arm.close(on_exit="torque_off")
     try:

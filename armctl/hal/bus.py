@@ -286,11 +286,14 @@ class Bus:
         (number, firmware), _ = self._attempt(dxl_id, "a ping", exchange)
         return PingResult(dxl_id, number, firmware, _model_or_none(number))
 
-    def scan(self, ids: Iterable[int] | None = None) -> tuple[PingResult, ...]:
+    def scan(self, ids: Iterable[int] | None = None, *,
+             expected: Iterable[int] = ()) -> tuple[PingResult, ...]:
         """Every servo that answers, sorted by ID.
 
-        With ``ids`` each is pinged in turn (fast when the IDs are known); without, one broadcast
-        ping (e-manual: every servo answers in ID order, carrying model number and firmware).
+        With ``ids`` each is pinged in turn (fast when the IDs are known); without, a broadcast
+        ping (e-manual: every servo answers in ID order, carrying model number and firmware),
+        repeated up to ``retries`` more times while a servo of ``expected`` is missing (a lost
+        status must not hide a servo), and each one still missing is pinged on its own.
         """
         if ids is not None:
             found = []
@@ -300,16 +303,26 @@ class Bus:
                 except CommError:
                     continue
             return tuple(found)
-        self.port.is_using = False
-        with port_guard(self.port):
-            data, result = self.ph.broadcastPing(self.port)
-        if result not in (COMM_SUCCESS, COMM_RX_TIMEOUT) and not data:
-            raise CommError(f"broadcast ping failed ({sdk_result(self.ph, result)}); check the "
-                            f"port {self.port.getPortName()} and the cabling")
-        return tuple(
-            PingResult(i, number, firmware, _model_or_none(number))
-            for i, (number, firmware) in sorted(data.items())
-        )
+        wanted = set(expected)
+        seen: dict[int, tuple[int, int]] = {}
+        for _ in range(self.retries + 1):
+            self.port.is_using = False
+            with port_guard(self.port):
+                data, result = self.ph.broadcastPing(self.port)
+            if result not in (COMM_SUCCESS, COMM_RX_TIMEOUT) and not data and not seen:
+                raise CommError(f"broadcast ping failed ({sdk_result(self.ph, result)}); check "
+                                f"the port {self.port.getPortName()} and the cabling")
+            seen.update(data)
+            if wanted <= seen.keys():
+                break
+        out = {i: PingResult(i, number, firmware, _model_or_none(number))
+               for i, (number, firmware) in seen.items()}
+        for dxl_id in sorted(wanted - seen.keys()):
+            try:
+                out[dxl_id] = self.ping(dxl_id)
+            except CommError:
+                continue
+        return tuple(out[i] for i in sorted(out))
 
     def reboot(self, dxl_id: int) -> None:
         """REBOOT (e-manual: clears the hardware error and turns torque off; EEPROM is kept)."""

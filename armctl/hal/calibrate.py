@@ -10,7 +10,8 @@ runs from a terminal, from a script piping answers on stdin, or from a test:
 3. "move every joint through its whole safe range, press Enter": present positions are sampled
    while the user moves (every ``period_s``), their min/max per joint is the safe range;
 4. per joint a small move away from the nearer limit, "did it turn counter-clockwise?": "n"
-   flips the direction;
+   flips the direction (the bus watchdog armed and fed meanwhile: a servo whose host dies
+   mid-check stops);
 5. torque off again; the caller writes the file atomically (`save_calibration`).
 """
 
@@ -29,6 +30,7 @@ CHECK_MOVE_RAD = 0.15  # the direction check's move: clearly visible, far from a
 MIN_RANGE_RAD = 0.2  # a joint that moved less than this was not moved through its range
 CHECK_SPEED_RAD_S = 0.5  # profile of the check move: slow enough to watch, and to stop by hand
 CHECK_ACCEL_RAD_S2 = 2.0
+WATCHDOG_S = 0.5  # the bus watchdog while torque is on for the direction checks
 
 
 def _answer(ask: Callable[[str], str], prompt: str) -> str:
@@ -39,40 +41,61 @@ def _answer(ask: Callable[[str], str], prompt: str) -> str:
                          "prompt") from None
 
 
-def record_range(arm: JointArm, ask: Callable[[str], str], prompt: str,
-                 period_s: float = 0.02, show: Callable[[str], None] | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Min and max present ticks per joint, sampled until ``ask`` returns (it runs in a thread:
-    the user answers while the arm is being watched). ``show`` gets a one-line summary of the
-    ranges so far, four times a second, for a live display on a terminal."""
+def _while_asking(arm: JointArm, ask: Callable[[str], str], prompt: str,
+                  tick: Callable[[], None], period_s: float) -> str:
+    """Ask (in a thread: the user answers while the arm is watched, and the main thread stays
+    free for signals) and call ``tick`` every ``period_s`` until the answer comes."""
     done = threading.Event()
-    outcome: dict[str, BaseException] = {}
+    outcome: dict[str, object] = {}
 
     def wait_for_answer() -> None:
         try:
-            _answer(ask, prompt)
+            outcome["answer"] = _answer(ask, prompt)
         except BaseException as exc:  # noqa: BLE001 - handed to the main thread below
             outcome["error"] = exc
         finally:
             done.set()
 
-    lo = hi = arm.read_ticks()
-    waiter = threading.Thread(target=wait_for_answer, name="calibrate-enter", daemon=True)
+    waiter = threading.Thread(target=wait_for_answer, name="calibrate-answer", daemon=True)
     waiter.start()
-    next_show = arm.clock.now()
     while not done.is_set():
+        tick()
+        arm.clock.sleep(period_s)
+        done.wait(0.0005)  # on simulated time, do not spin the CPU away from the user's thread
+    waiter.join()
+    error = outcome.get("error")
+    if isinstance(error, BaseException):
+        raise error
+    return str(outcome["answer"])
+
+
+def record_range(arm: JointArm, ask: Callable[[str], str], prompt: str,
+                 period_s: float = 0.02, show: Callable[[str], None] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Min and max present ticks per joint, sampled until ``ask`` returns. ``show`` gets a
+    one-line summary of the ranges so far, four times a second, for a live display."""
+    lo = hi = arm.read_ticks()
+    next_show = arm.clock.now()
+
+    def sample() -> None:
+        nonlocal lo, hi, next_show
         ticks = arm.read_ticks()
         lo, hi = np.minimum(lo, ticks), np.maximum(hi, ticks)
         if show is not None and arm.clock.now() >= next_show:
             next_show = arm.clock.now() + 0.25
             show("  ".join(f"{n} {a}..{b}" for n, a, b in zip(arm.links, lo, hi, strict=True)))
-        arm.clock.sleep(period_s)
-        done.wait(0.0005)  # on simulated time, do not spin the CPU away from the user's thread
-    waiter.join()
-    if "error" in outcome:
-        raise outcome["error"]
+
+    _while_asking(arm, ask, prompt, sample, period_s)
     ticks = arm.read_ticks()
     return np.minimum(lo, ticks), np.maximum(hi, ticks)
+
+
+def _fed_wait(arm: JointArm, seconds: float, period_s: float = 0.05) -> None:
+    """Wait while feeding the bus watchdog (any instruction does: a read of the presents)."""
+    end = arm.clock.now() + seconds
+    while arm.clock.now() < end:
+        arm.read_ticks()
+        arm.clock.sleep(min(period_s, end - arm.clock.now()))
 
 
 def _open_limits(arm: JointArm) -> None:
@@ -101,15 +124,16 @@ def _check_direction(arm: JointArm, joint: JointCalibration, ask: Callable[[str]
     arm.bus.write(sid, goal, present)
     arm.bus.write(sid, torque, 1)
     arm.bus.write(sid, goal, target)
-    arm.clock.sleep(1.0)
+    _fed_wait(arm, 1.0)
     ccw_if_plus = "counter-clockwise" if up else "clockwise"
     try:
-        reply = _answer(ask, f"Joint {joint.link!r} (ID {sid}) just turned a little. Did it turn "
-                             f"{ccw_if_plus} (seen from above, angles grow counter-clockwise)? "
-                             "[y/n] ").strip().lower()
+        reply = _while_asking(
+            arm, ask, f"Joint {joint.link!r} (ID {sid}) just turned a little. Did it turn "
+                      f"{ccw_if_plus} (seen from above, angles grow counter-clockwise)? [y/n] ",
+            arm.read_ticks, 0.05).strip().lower()
     finally:
         arm.bus.write(sid, goal, present)
-        arm.clock.sleep(1.0)
+        _fed_wait(arm, 1.0)
         arm.bus.write(sid, torque, 0)
     if reply in ("y", "yes", ""):
         return 1
@@ -146,10 +170,14 @@ def calibrate(arm: JointArm, ask: Callable[[str], str], say: Callable[[str], Non
     control = arm.config.control
     arm.set_profile(min(CHECK_SPEED_RAD_S, control.max_speed),
                     min(CHECK_ACCEL_RAD_S2, control.max_accel))  # a gentle check move
+    # Torque comes on for the checks: the bus watchdog stops a servo whose host died mid-check
+    # (fed by the reads while the check waits for the user).
+    arm.arm_watchdog(WATCHDOG_S)
     confirmed = []
     for j in joints:
         direction = _check_direction(arm, j, ask, say)
         confirmed.append(JointCalibration(j.link, j.id, j.model, j.zero_tick, direction,
                                           j.min_tick, j.max_tick))
     arm.disable()
+    arm.disarm_watchdog()
     return Calibration(arm.config.name, tuple(confirmed))
