@@ -359,15 +359,18 @@ class Controller:
         refused = False
         if self._clearance is not None:
             clearance = self._clearance(step.q)
-            if clearance < self.settings.margin and not (self.holding or self.joint_path):
+            if not (self.holding or self.joint_path):
                 # The IK vetted the straight step to its goal; the jerk-limited command cannot
-                # turn onto it at once and would cut inside the margin. Brake instead (within
-                # the limits), and let the IK steer again from where the command comes to rest.
-                now = self._clearance(self.q_cmd)
-                if clearance < now:
-                    shaper.restore(before)
-                    step = shaper.brake()
-                    clearance = self._clearance(step.q)
+                # turn onto it at once and could carry the arm inside the margin. Where braking
+                # from this command would come to rest is kept outside it too, so the command
+                # brakes (within the limits) early enough, and the IK steers again from there.
+                ahead = min(clearance, self._clearance(shaper.stopping_point()))
+                if ahead < self.settings.margin:
+                    now = self._clearance(self.q_cmd)
+                    if ahead < now:
+                        shaper.restore(before)
+                        step = shaper.brake()
+                        clearance = self._clearance(step.q)
             if clearance < self.settings.margin * GUARD_FRACTION:
                 now = self._clearance(self.q_cmd)
                 if clearance < now:

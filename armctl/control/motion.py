@@ -34,6 +34,7 @@ from ruckig import (
     Result,
     Ruckig,
     Synchronization,
+    Trajectory,
 )
 
 from armctl.control.limits import MotionLimits
@@ -70,6 +71,13 @@ class Shaper:
         # The segment `along` is on: its start, unit direction, length, goal, and the 1-D
         # trajectory of the distance travelled along it.
         self._seg: tuple[np.ndarray, np.ndarray, float, np.ndarray] | None = None
+        self._brake_otg = Ruckig(n)
+        self._brake_in = InputParameter(n)
+        self._brake_in.max_velocity = self._in.max_velocity
+        self._brake_in.max_acceleration = self._in.max_acceleration
+        self._brake_in.max_jerk = self._in.max_jerk
+        self._brake_in.control_interface = ControlInterface.Velocity
+        self._brake_traj = Trajectory(n)
         self._otg1 = Ruckig(1, dt)
         self._in1 = InputParameter(1)
         self._out1 = OutputParameter(1)
@@ -90,6 +98,22 @@ class Shaper:
     def restore(self, state: tuple[list[float], list[float], list[float]]) -> None:
         self._q, self._v, self._a = state
         self._seg = None
+
+    def stopping_point(self) -> np.ndarray:
+        """Where the command would come to rest if it braked from now on (`brake`): the loop
+        keeps that point, not only the next command, outside the obstacles' margin, so it starts
+        braking early enough to stop short of it within the limits."""
+        inp = self._brake_in
+        inp.current_position = self._q
+        inp.current_velocity = self._v
+        inp.current_acceleration = self._a
+        inp.target_velocity = self._zero
+        inp.target_acceleration = self._zero
+        if self._brake_otg.calculate(inp, self._brake_traj) not in (Result.Working,
+                                                                    Result.Finished):
+            return np.array(self._q)
+        end = self._brake_traj.at_time(self._brake_traj.duration)[0]
+        return np.clip(end, self.lower, self.upper)
 
     @property
     def q(self) -> np.ndarray:

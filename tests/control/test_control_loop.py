@@ -137,7 +137,7 @@ def test_target_change_mid_move_takes_effect_next_cycle(config):
                 assert math.dist(tip_of(ctl.last.present), new) <= cfg.control.tolerance
             return cyc, command
 
-    (kept, kept_q), (changed, changed_q) = next_cycle(False), next_cycle(True)
+    (_, kept_q), (changed, changed_q) = next_cycle(False), next_cycle(True)
     # The very next command already heads for the new target instead of the old one. Jerk-
     # limited, it turns by well under a tick in one cycle: compare the continuous command.
     assert not np.array_equal(changed_q, kept_q)

@@ -1,0 +1,103 @@
+"""Field goals of the loop on simulated servos: a lossy bus, the commanded stream's limits over
+the cycle log, limits narrowed by the calibration."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from armctl.config import default_config
+from armctl.control.log import read_log
+from armctl.control.session import session
+from armctl.hal.calibration import Calibration
+from armctl.kinematics.targets import Target
+from armctl.sim.faults import Faults
+
+
+def lossy(seed: int) -> Faults:
+    return Faults(drop_status=0.05, seed=seed)
+
+
+def move_on_a_lossy_bus(seed: int) -> tuple[bool, str, int]:
+    config = default_config()
+    config = replace(config, bus=replace(config.bus, latency_timer_ms=16.0))
+    with session(config, "sim") as ctl:
+        ctl.joints.port.chain.set_faults(lossy(seed))
+        result = ctl.move_to([Target(2, (0.15, 0.0))], config.control.tolerance, timeout_s=10)
+        dropped = ctl.joints.port.chain.stats.dropped_status
+    return result.reached, result.reason, dropped
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_moves_complete_with_five_percent_of_statuses_lost(seed):
+    reached, reason, dropped = move_on_a_lossy_bus(seed)
+    assert reached, reason
+    assert dropped > 5  # the losses happened
+
+
+@pytest.mark.slow
+def test_thirty_two_loss_patterns_all_complete():
+    outcomes = [move_on_a_lossy_bus(seed) for seed in range(100, 132)]
+    assert [reason for reached, reason, _ in outcomes if not reached] == []
+
+
+def window_rates(q: np.ndarray, dt: float, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Speed, acceleration and jerk of the sampled stream `q`, each over windows of `w`
+    samples (finite differences `w` apart)."""
+    span = w * dt
+    v = (q[w:] - q[:-w]) / span
+    a = (v[w:] - v[:-w]) / span
+    return v, a, (a[w:] - a[:-w]) / span
+
+
+def test_the_commanded_stream_keeps_speed_accel_and_jerk_limits(tmp_path):
+    """Over the cycle log of moves with a planner detour: within max_speed and max_accel over
+    every 50 ms window, within max_jerk over 100 ms windows, one tick of rounding allowed."""
+    log = tmp_path / "move.jsonl"
+    config = default_config()
+    c = config.control
+    with session(config, "sim", log_path=log) as ctl:
+        for target in ((-0.1, 0.15), (0.15, -0.05), (0.0, 0.2)):
+            ctl.move_to([Target(2, target)], c.tolerance, timeout_s=15)
+    records = list(read_log(log))
+    start = records[0]
+    assert start["event"] == "start" and start["max_jerk"] == [c.max_jerk] * 3
+    assert records[-1]["event"] == "stop" and records[-1]["reason"] == "done"
+    assert any(r.get("event") == "plan" for r in records)  # a detour was planned and followed
+    cycles = [r for r in records if "cycle" in r and "refused" not in r]
+    q = np.array([r["command"] for r in cycles])
+    dt = 1.0 / c.rate_hz
+    tick = 2 * math.pi / 4096
+    for w, limit, power in ((5, c.max_speed, 1), (5, c.max_accel, 2), (10, c.max_jerk, 3)):
+        rates = window_rates(q, dt, w)[power - 1]
+        # One tick of rounding in each sample the finite difference uses (1, 2, 4 of them,
+        # up to 2**power ticks of error in the numerator).
+        slack = (2 ** power) * tick / (w * dt) ** power
+        assert np.max(np.abs(rates)) <= limit + slack, (w, power)
+
+
+def test_a_target_only_the_config_limits_allow_is_blocked_by_the_calibration(tmp_path):
+    """The calibrated range is narrower than the link limits: the move ends at once with
+    "blocked by joint limits", instead of chasing the target until the timeout."""
+    from armctl.hal import arm as arm_module
+
+    config = default_config()
+    narrow = arm_module.nominal_for(config)
+    joints = tuple(replace(j, min_tick=j.zero_tick - 300, max_tick=j.zero_tick + 300)
+                   for j in narrow.joints)
+    calibration = Calibration(narrow.arm, joints)
+    real = arm_module.calibration_for
+    arm_module.calibration_for = lambda _config: calibration
+    try:
+        with session(config, "sim") as ctl:
+            assert np.all(ctl.arm.upper < 0.5)  # the IK and the planner see the narrow range
+            result = ctl.move_to([Target(2, (0.0, 0.2))], config.control.tolerance,
+                                 timeout_s=30)
+    finally:
+        arm_module.calibration_for = real
+    assert not result.reached
+    assert result.reason.startswith("blocked by joint limits"), result.reason
+    assert result.elapsed_s < 10  # of arm time: the stall and one plan, not the 30 s timeout
