@@ -63,17 +63,15 @@ def cycle_cost(cycles: int = 3000) -> dict[str, Any]:
     config = bench_config()
     with session(config, "sim") as ctl:
         chain = ctl.joints.port.chain
-        sim, ik, clear, bus = [0.0], [0.0], [0.0], [0.0]
+        sim = [0.0]
+        # The simulated servos' own time, subtracted below (on hardware it is the servos'). The
+        # loop's parts come from the cycle's public timing (`Cycle.timing`).
         chain.handle = _timed(chain.handle, sim)
-        ctl.joints.read_positions = _timed(ctl.joints.read_positions, bus)
-        ctl.joints.write_goals = _timed(ctl.joints.write_goals, bus)
-        ctl._solver = _timed(ctl._solver, ik)
-        ctl._clearance = _timed(ctl._clearance, clear)
         port = ctl.joints.port
         r = 0.17
         ctl.start()
         port.counters.reset()
-        host, ik_us, clear_us, sim_us, bus_us = (np.empty(cycles) for _ in range(5))
+        host, ik_us, clear_us, sim_us, bus_us, shape_us = (np.empty(cycles) for _ in range(6))
         worst_clearance = math.inf
         for k in range(cycles):
             a = 2 * math.pi * k / 1500
@@ -81,12 +79,14 @@ def cycle_cost(cycles: int = 3000) -> dict[str, Any]:
                 with contextlib.suppress(SafetyStop):  # points inside a post are refused
                     ctl.set_targets([Target(config.arm.n - 1,
                                             (r * math.cos(a), r * math.sin(a)))])
-            s0, i0, c0, b0 = sim[0], ik[0], clear[0], bus[0]
+            s0 = sim[0]
             cyc = ctl.cycle()
+            timing = cyc.timing
             sim_us[k] = (sim[0] - s0) * 1e6
-            bus_us[k] = (bus[0] - b0) * 1e6 - sim_us[k]
-            ik_us[k] = (ik[0] - i0) * 1e6
-            clear_us[k] = (clear[0] - c0) * 1e6
+            bus_us[k] = (timing.read_s + timing.write_s) * 1e6 - sim_us[k]
+            ik_us[k] = timing.ik_s * 1e6
+            clear_us[k] = timing.clearance_s * 1e6
+            shape_us[k] = timing.shape_s * 1e6
             host[k] = cyc.work_s * 1e6 - sim_us[k]
             worst_clearance = min(worst_clearance, cyc.present_clearance)
         c = port.counters
@@ -103,7 +103,8 @@ def cycle_cost(cycles: int = 3000) -> dict[str, Any]:
         "ik_step_us_median": float(np.median(ik_us)),
         "clearance_us_median": float(np.median(clear_us)),
         "bus_us_median": float(np.median(bus_us)),
-        "loop_own_us_median": float(np.median(host - ik_us - clear_us - bus_us)),
+        "ruckig_us_median": float(np.median(shape_us)),
+        "loop_own_us_median": float(np.median(host - ik_us - clear_us - bus_us - shape_us)),
         "sim_servos_us_median": float(np.median(sim_us)),
         "bytes_per_cycle": per_cycle,
         "packets_per_cycle": packets,
@@ -128,7 +129,7 @@ def teleop_rates(seconds: float = 3.0) -> dict[str, Any]:
         keys = ["up", "down", "left", "right"]
         start = time.monotonic()
         first = ctl.stats().cycles
-        overruns0 = ctl._overruns
+        overruns0 = ctl.stats().overruns
         n = 0
         pending: tuple[np.ndarray, int] | None = None
         while time.monotonic() - start < seconds:
@@ -147,7 +148,7 @@ def teleop_rates(seconds: float = 3.0) -> dict[str, Any]:
                 redraws.append(time.perf_counter() - t0)
         elapsed = time.monotonic() - start
         cycles = ctl.stats().cycles - first
-        overruns = ctl._overruns - overruns0
+        overruns = ctl.stats().overruns - overruns0
     return {
         "seconds": elapsed,
         "loop_hz": cycles / elapsed,
@@ -306,10 +307,12 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
     print(f"  host per cycle   median {cost['host_us_median']:7.1f} µs   p99 "
           f"{cost['host_us_p99']:7.1f} µs   (goal <= 200 µs)")
     print(f"    IK step        median {cost['ik_step_us_median']:7.1f} µs")
-    print(f"    clearance x2   median {cost['clearance_us_median']:7.1f} µs")
+    print(f"    Ruckig motion  median {cost['ruckig_us_median']:7.1f} µs")
+    print(f"    clearance guard median {cost['clearance_us_median']:6.1f} µs  (command and its "
+          "stopping point)")
     print(f"    sync read+write median {cost['bus_us_median']:6.1f} µs  (SDK encode/decode, HAL)")
-    print(f"    loop's own     median {cost['loop_own_us_median']:7.1f} µs  (limits, guard, "
-          "FK, bookkeeping)")
+    print(f"    loop's own     median {cost['loop_own_us_median']:7.1f} µs  (present error and "
+          "clearance, log)")
     print(f"  wire per cycle   {cost['bytes_per_cycle']:.0f} bytes, "
           f"{cost['packets_per_cycle']:.0f} packets: " + ", ".join(
               f"{v:.0f} µs at {k}baud (host {cost['host_share_of_wire'][k] * 100:.0f}%)"

@@ -192,8 +192,9 @@ class Cycle(NamedTuple):
 
 class CycleTiming(NamedTuple):
     """Host time (s) of a cycle's parts, the public timing hook `armctl bench control` reads:
-    the read and the write (HAL and bus), the IK step, the motion shaping, the clearance checks
-    (guard and present)."""
+    the read and the write (HAL and bus), the IK step, the motion shaping (Ruckig), the
+    clearance guard (the command and its stopping point). The rest of ``work_s`` is the loop's
+    own (the present pose's error and clearance, the log)."""
 
     read_s: float
     ik_s: float
@@ -396,7 +397,7 @@ class Controller:
         present_clearance = self._clearance(q) if self._clearance is not None else math.inf
         done = time.perf_counter()
         timing = CycleTiming(t_read - started, t_ik - t_read, t_shape - t_ik,
-                             (t_guard - t_shape) + (done - t_write), t_write - t_guard)
+                             t_guard - t_shape, t_write - t_guard)
         cyc = Cycle(self.cycles, t, q, sent, tip, error, clearance, present_clearance,
                     max(abs(v) for v in self.velocity.tolist()), done - started, timing)
         self.last = cyc
