@@ -57,11 +57,23 @@ class PlannerWorker:
 
     def submit(self, problem: Problem) -> concurrent.futures.Future[Result]:
         """Plan `problem` (``solve(problem, path=True)``) in the worker."""
-        if self._pool is None:
-            self._pool = concurrent.futures.ProcessPoolExecutor(
-                max_workers=1, mp_context=multiprocessing.get_context("spawn"),
-                initializer=_die_with, initargs=(os.getpid(),))
-        return self._pool.submit(_solve, problem)
+        if self._pool is not None:
+            return self._pool.submit(_solve, problem)
+        self._pool = concurrent.futures.ProcessPoolExecutor(
+            max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+            initializer=_die_with, initargs=(os.getpid(),))
+        # The worker starts on this first submit. It is in the terminal's process group, so a
+        # Ctrl-C reaches it too, and a fresh interpreter takes a second to get to `_die_with`:
+        # it is born with SIGINT blocked (the mask survives exec), never with a traceback.
+        # Here a Ctrl-C in that instant waits, blocked, and is delivered right after.
+        masked = hasattr(signal, "pthread_sigmask")
+        if masked:
+            previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            return self._pool.submit(_solve, problem)
+        finally:
+            if masked:
+                signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
     def close(self) -> None:
         """Stop the worker; a plan still running is abandoned, not waited for."""

@@ -185,7 +185,6 @@ class Teleop:
             self.c.resume()
 
     def _torque(self, on: bool) -> None:
-        j = self.c.joints
         if on:
             # The command restarts from where the arm was left by hand, and so does the target:
             # torque on holds the arm there instead of swinging back to the old target.
@@ -196,8 +195,7 @@ class Teleop:
             self.state = replace(self.state, torque=True, held=False, target=tip,
                                  orientation=orient, message="torque on: holding here")
         else:
-            self.c.hold()
-            j.disable()
+            self.c.disable_torque()
             self.state = replace(self.state, torque=False, held=True,
                                  message="torque off: the arm can be moved by hand")
         self._apply()
@@ -211,7 +209,7 @@ class Teleop:
             self.state = replace(self.state, message=self.c.stop_reason)
         if not self.state.torque:
             # Follow the arm as it is moved by hand, so torque on does not jump.
-            self.c.q_cmd = np.clip(cyc.present, self.c.lower, self.c.upper)
+            self.c.follow(cyc.present)
         if self._status_fn is not None and cyc.t - self._status_at >= STATUS_EVERY_S:
             self._status_at = cyc.t
             self.servos = tuple(self._status_fn())

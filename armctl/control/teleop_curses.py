@@ -12,6 +12,7 @@ import contextlib
 import curses
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from armctl.config import ArmConfig
@@ -69,6 +70,24 @@ def _paint(screen: curses.window, t: Teleop) -> None:
     screen.refresh()
 
 
+def _wrapper(main: Callable[[curses.window], int]) -> int:
+    """`curses.wrapper`, except that restoring a terminal that hung up (SIGHUP: the SSH session
+    dropped) is not an error: its `curses.error` would replace the reason the run ended."""
+    screen = curses.initscr()
+    try:
+        curses.noecho()
+        curses.cbreak()
+        screen.keypad(True)
+        with contextlib.suppress(curses.error):
+            curses.start_color()
+        return main(screen)
+    finally:
+        for restore in (lambda: screen.keypad(False), curses.echo, curses.nocbreak,
+                        curses.endwin):
+            with contextlib.suppress(curses.error):
+                restore()
+
+
 def run_curses(config: ArmConfig, port: str | None = None, *,
                log_path: str | Path | None = None) -> int:
     """Teleop until `q`; the arm ends in ``control.on_exit`` state whatever happens."""
@@ -92,7 +111,7 @@ def run_curses(config: ArmConfig, port: str | None = None, *,
             run_session(t, lambda: _pending_keys(screen), lambda tt: paint(screen, tt))
             return t.keys_handled
 
-        keys = curses.wrapper(main)
+        keys = _wrapper(main)
         stats = ctl.stats()
         wall = time.monotonic() - started
     print(f"teleop: {keys} keys, {stats.cycles} cycles at {stats.rate_hz:.1f} Hz, worst cycle "

@@ -108,3 +108,40 @@ def test_ctrl_c_in_a_small_terminal_ends_holding_with_one_line(tmp_path):
     assert b"Traceback" not in bytes(seen)
     last = list(read_log(log))[-1]
     assert last["event"] == "stop" and last["reason"] == "interrupted (SIGINT)"
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="needs a POSIX pty")
+def test_a_terminal_that_hangs_up_ends_holding_with_a_stop_record(tmp_path):
+    """The SSH session of a teleop drops: the kernel sends SIGHUP when the terminal goes away.
+    The exit policy still runs (hold), the log says why, and the process is gone within 2 s."""
+    from armctl.control.log import read_log
+
+    log = tmp_path / "hup.jsonl"
+    pid, fd = spawn_teleop(log)
+    seen = bytearray()
+    try:
+        assert read_until(fd, b"ready: arrows/WASD", seen), bytes(seen)[-2000:]
+        os.write(fd, b"wwww")
+        assert read_until(fd, b"clearance", seen)
+        os.close(fd)  # hang up
+        fd = -1
+        hung_up = time.monotonic()
+        while time.monotonic() - hung_up < 5:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                break
+            time.sleep(0.02)
+        gone = time.monotonic() - hung_up
+        if done:
+            pid = 0
+    finally:
+        if pid:
+            os.kill(pid, 9)
+            os.waitpid(pid, 0)
+        if fd >= 0:
+            os.close(fd)
+    assert pid == 0 and gone < 2.0
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 1
+    last = list(read_log(log))[-1]
+    assert last["event"] == "stop" and last["reason"] == "stopped by SIGHUP"
+    assert last["done"] == "holding"
