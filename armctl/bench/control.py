@@ -285,6 +285,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="length of the paced teleop run (default 3 s)")
     p.add_argument("--presses", type=int, default=10_000,
                    help="random key presses (default 10000)")
+    p.add_argument("--paced-rate", type=float, default=1000.0, metavar="HZ",
+                   help="control.rate_hz for the run on `sim serve --pace` at 1 Mbaud "
+                   "(default 1000; 0 skips it)")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.set_defaults(func=cmd_bench_control)
 
@@ -298,9 +301,10 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
     rates = teleop_rates(args.seconds)
     terminal = teleop_terminal(args.seconds)
     keys = random_keys(args.presses)
+    paced = paced_bus(args.seconds, args.paced_rate) if args.paced_rate > 0 else None
     if args.json:
         print(json.dumps({"cycle": cost, "teleop": rates, "teleop_terminal": terminal,
-                          "random_keys": keys}, indent=2))
+                          "random_keys": keys, "paced_bus": paced}, indent=2))
         return 0
     print(f"control cycle ({cost['scene']}, {cost['cycles']} cycles, simulated servos "
           "subtracted)")
@@ -334,4 +338,80 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
           f"{keys['goals_outside_limits']} goals outside limits, min clearance "
           f"{keys['min_clearance_mm']:.1f} mm (margin {keys['margin_mm']:.0f}), "
           f"crash: {keys['crash'] or 'none'}, clean exit: {'yes' if keys['clean_exit'] else 'NO'}")
+    if paced is None:
+        pass
+    elif "error" in paced:
+        print(f"paced bus: not measured ({paced['error'].strip()})")
+    else:
+        print(f"paced bus (sim serve --pace, {paced['baud'] // 1000} kbaud, Return Delay 0, "
+              f"rate_hz {paced['rate_hz']:g}): {paced['achieved_hz']:.0f} cycles/s, "
+              f"{paced['share_of_limit'] * 100:.0f}% of the bus's {paced['bus_limit_hz']:.0f}; "
+              f"{paced['overruns']} overruns in {paced['cycles']} cycles")
     return 0
+
+
+def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
+              baudrate: int = 1_000_000) -> dict[str, Any]:
+    """The loop on `armctl sim serve --pace` (bytes take as long as on the wire, Return Delay
+    0) over its pty, at ``rate_hz``: the rate achieved and the overruns against the bus's
+    theoretical limit (one sync write and one sync read of 3 servos a cycle, 10 bits a byte).
+    None where there is no pty or the server lacks pacing."""
+    import re
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    from armctl.control.session import session
+    from armctl.hal.arm import nominal_for
+    from armctl.hal.calibration import save_calibration
+    from armctl.kinematics.targets import Target
+
+    config = bench_config()
+    cli = "import sys; from armctl.cli import main; sys.exit(main(sys.argv[1:]))"
+    server = subprocess.Popen(
+        [sys.executable, "-c", cli, "sim", "serve", "--pace", "--return-delay-us", "0",
+         "--baud", str(baudrate)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        first = server.stdout.readline() if server.stdout else ""
+        match = re.search(r"(/dev/pts/\d+)", first)
+        if match is None:
+            return {"error": (first + (server.stderr.read() if server.poll() is not None
+                                       and server.stderr else ""))[-300:]}
+        with tempfile.TemporaryDirectory() as tmp:
+            calib = Path(tmp) / "nominal.yaml"
+            save_calibration(nominal_for(config), calib)
+            paced = replace(config, calibration=calib,
+                            bus=replace(config.bus, port=match[1], baudrate=baudrate,
+                                        latency_timer_ms=1.0),
+                            control=replace(config.control, rate_hz=rate_hz))
+            with session(paced) as ctl:
+                for _ in range(200):  # settle in: the first cycles pay for page faults
+                    ctl.cycle()
+                before = ctl.stats()
+                start = time.monotonic()
+                k = 0
+                r = 0.17
+                while time.monotonic() - start < seconds:
+                    if k % 250 == 0:
+                        a = 2 * math.pi * k / 5000
+                        with contextlib.suppress(Exception):
+                            ctl.set_targets([Target(config.arm.n - 1,
+                                                    (r * math.cos(a), r * math.sin(a)))])
+                    ctl.cycle()
+                    k += 1
+                elapsed = time.monotonic() - start
+                after = ctl.stats()
+    finally:
+        server.send_signal(2)
+        try:
+            server.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.communicate()
+    bytes_per_cycle = 91  # sync write (3 x 4 bytes) + sync read instruction + 3 statuses
+    limit = baudrate / (BITS_PER_BYTE * bytes_per_cycle)
+    achieved = k / elapsed
+    return {"rate_hz": rate_hz, "baud": baudrate, "cycles": k, "achieved_hz": achieved,
+            "bus_limit_hz": limit, "share_of_limit": achieved / limit,
+            "overruns": after.overruns - before.overruns}

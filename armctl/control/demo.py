@@ -11,9 +11,8 @@ between them.
 from __future__ import annotations
 
 import math
-import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -21,6 +20,7 @@ import numpy as np
 from armctl.config import ArmConfig
 from armctl.control.loop import Controller, MoveResult
 from armctl.control.safety import point_clearance
+from armctl.control.safety import warn as warn_line
 from armctl.control.session import session
 from armctl.kinematics.fk import forward
 from armctl.kinematics.model import Arm
@@ -30,6 +30,11 @@ from armctl.kinematics.targets import Target
 # Free space kept around every tour point beyond the margin (m): room for the tip link itself.
 TOUR_ROOM = 0.02
 TOUR_ANGLES_DEG = (-120, -90, -60, -30, 0, 30, 60, 90, 120)  # inside the base joint range
+
+
+def say_line(line: str) -> None:
+    """A line of the tour's progress on stdout, as it happens."""
+    print(line, flush=True)
 
 
 class Waypoint(NamedTuple):
@@ -53,9 +58,10 @@ def tour(arm: Arm, obstacles: Sequence[Obstacle], margin: float) -> list[tuple[f
 
 
 def drive_tour(ctl: Controller, points: Sequence[tuple[float, float]], tolerance: float,
-               *, timeout_s: float = 15.0, echo: bool = True) -> tuple[list[Waypoint],
-                                                                  list[np.ndarray]]:
-    """Visit every point; returns a line's worth per waypoint and the joint path (every cycle)."""
+               *, timeout_s: float = 15.0, echo: bool = True,
+               say: Callable[[str], None] = say_line) -> tuple[list[Waypoint], list[np.ndarray]]:
+    """Visit every point; returns a line's worth per waypoint and the joint path (every cycle).
+    With ``echo`` each waypoint's line goes to ``say`` as it is reached."""
     path: list[np.ndarray] = []
     ticks_of = getattr(ctl.joints, "ticks", None)
     out = []
@@ -65,7 +71,7 @@ def drive_tour(ctl: Controller, points: Sequence[tuple[float, float]], tolerance
         ticks = tuple(int(t) for t in ticks_of(result.q)) if ticks_of is not None else ()
         out.append(Waypoint(p, result, ticks))
         if echo:
-            print(format_waypoint(k, len(points), out[-1]), flush=True)
+            say(format_waypoint(k, len(points), out[-1]))
     return out, path
 
 
@@ -121,18 +127,21 @@ def save_picture(arm: Arm, obstacles: Sequence[Obstacle], q: np.ndarray,
 
 
 def run_demo(config: ArmConfig, port: str | None = None, *, out: str | None = "demo.png",
-             log_path: str | None = None, realtime: bool = False) -> int:
-    """The scripted tour; exit 0 when every waypoint was reached, 1 otherwise."""
+             log_path: str | None = None, realtime: bool = False,
+             say: Callable[[str], None] = say_line,
+             warn: Callable[[str], None] = warn_line) -> int:
+    """The scripted tour; exit 0 when every waypoint was reached, 1 otherwise. Its lines go to
+    ``say`` (the CLI: stdout), a missing picture's reason to ``warn`` (stderr)."""
     config = config.with_port(port)
     c = config.control
     points = tour(config.arm, config.obstacles, c.margin)
     where = "simulated servos" if config.bus.is_sim else config.bus.port
-    print(f"armctl demo: {config.name}, {config.arm.n} links, {len(config.obstacles)} obstacles, "
+    say(f"armctl demo: {config.name}, {config.arm.n} links, {len(config.obstacles)} obstacles, "
           f"{where}, {c.rate_hz:g} Hz, IK {c.method} + {c.avoidance} avoidance; "
-          f"{len(points)} waypoints", flush=True)
+          f"{len(points)} waypoints")
     started = time.perf_counter()
     with session(config, log_path=log_path, realtime=realtime) as ctl:
-        waypoints, path = drive_tour(ctl, points, c.tolerance)
+        waypoints, path = drive_tour(ctl, points, c.tolerance, say=say)
         home_q = np.asarray(config.home(), dtype=float)
         home = forward(config.arm, home_q).tips
         back = ctl.move_to([Target(i, (float(p[0]), float(p[1]))) for i, p in enumerate(home)],
@@ -140,15 +149,15 @@ def run_demo(config: ArmConfig, port: str | None = None, *, out: str | None = "d
                            on_cycle=lambda cy: path.append(cy.present))
         # The picture ends there, so the text says so too.
         degrees = ", ".join(f"{math.degrees(a):.0f}" for a in home_q)
-        print(f"back home [{degrees}]°: {'reached' if back.reached else 'NOT reached'}, error "
+        say(f"back home [{degrees}]°: {'reached' if back.reached else 'NOT reached'}, error "
               f"{back.error * 1000:.2f} mm, {back.cycles} cycles"
-              + ("" if back.reached else f" ({back.reason})"), flush=True)
+              + ("" if back.reached else f" ({back.reason})"))
         stats = ctl.stats()
         q_end = ctl.last.present if ctl.last is not None else np.zeros(config.arm.n)
     reached = sum(w.result.reached for w in waypoints)
     worst = min((w.result.min_clearance for w in waypoints), default=math.inf)
     sim_s = stats.elapsed_s
-    print(f"{reached}/{len(waypoints)} waypoints reached; min clearance "
+    say(f"{reached}/{len(waypoints)} waypoints reached; min clearance "
           f"{worst * 1000:.1f} mm; {stats.cycles} cycles = {sim_s:.1f} s of arm time at "
           f"{stats.rate_hz:.0f} Hz in {time.perf_counter() - started:.1f} s wall; "
           f"host time per cycle (simulated servos included) median "
@@ -157,5 +166,8 @@ def run_demo(config: ArmConfig, port: str | None = None, *, out: str | None = "d
     if out:
         why = save_picture(config.arm, config.obstacles, q_end, points, path, out, c.margin,
                            end_label="final pose: back home")
-        print(why or f"picture of the path: {out}", file=sys.stderr if why else sys.stdout)
+        if why:
+            warn(why)
+        else:
+            say(f"picture of the path: {out}")
     return 0 if reached == len(waypoints) else 1

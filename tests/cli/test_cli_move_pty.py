@@ -50,7 +50,7 @@ def test_move_over_a_served_pty_and_a_second_instance_is_refused(tmp_path):
         except subprocess.TimeoutExpired:
             server.kill()
             server.communicate()
-    assert second.returncode == 1, out2 + err2
+    assert second.returncode == 1, out2 + err2 + f"\nfirst: {mover.returncode} " + out1 + err1
     assert "in use by another armctl" in err2
     assert mover.returncode == 0, out1 + err1
     assert "error" in out1 and "loop:" in out1

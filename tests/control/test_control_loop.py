@@ -273,11 +273,13 @@ def test_guard_stops_short_of_an_obstacle_even_without_avoidance(config, tmp_pat
         # Straight through the first post (centre (0.16, 0.06)) to a free point behind it.
         result = ctl.move_to([Target(TIP, (0.21, 0.07))], cfg.control.tolerance, timeout_s=5,
                              on_cycle=lambda c: clearances.append(c.present_clearance))
-        assert ctl.refusals > 0
     assert not result.reached
     assert "obstacle" in result.reason
-    assert min(clearances) > 0.5 * cfg.control.margin
-    assert any("refused" in r for r in read_log(log))
+    # The loop brakes (within its limits) before the command, or where it would come to rest,
+    # goes inside the margin; the guard's refusal at 0.8 x margin is the last resort.
+    assert min(clearances) > 0.8 * cfg.control.margin - 0.002  # the servos' lag behind it
+    commands = [r["command"] for r in read_log(log) if "cycle" in r]
+    assert len(commands) > 10
 
 
 def test_out_of_reach_behind_an_obstacle_ends_at_the_closest_reachable_pose(config):
