@@ -49,6 +49,17 @@ def children_of(pid: int) -> list[int]:
 
 
 @pytest.fixture
+def config(tmp_path) -> Path:
+    """The example config with more slack on each status (timeout_ms): on a box loaded by a
+    parallel test run the pty server's thread can answer later than a real servo would."""
+    text = CONFIG.read_text().replace("timeout_ms: 2.0", "timeout_ms: 100.0").replace(
+        "../calib/xl430_3link.yaml", str(ROOT / "calib" / "xl430_3link.yaml"))
+    path = tmp_path / "xl430_3link.yaml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture
 def served_port():
     server = armctl("sim", "serve", "--config", str(CONFIG))
     try:
@@ -67,10 +78,10 @@ def served_port():
 
 @pytest.mark.skipif(not CONFIG.exists() or not Path("/proc").is_dir(),
                     reason="needs the example config and /proc")
-def test_after_kill_9_the_next_move_on_the_port_runs_at_once(served_port, tmp_path):
+def test_after_kill_9_the_next_move_on_the_port_runs_at_once(served_port, config, tmp_path):
     log = tmp_path / "killed.jsonl"
     # A target behind a post: the move plans, so the planner's worker is running.
-    mover = armctl("move", "0.05", "0.15", "--config", str(CONFIG), "--port", served_port,
+    mover = armctl("move", "0.05", "0.15", "--config", str(config), "--port", served_port,
                    "--log", str(log))
     wait_for_cycles(mover, log, 30)
     workers = children_of(mover.pid)
@@ -81,16 +92,16 @@ def test_after_kill_9_the_next_move_on_the_port_runs_at_once(served_port, tmp_pa
         time.sleep(0.05)
     assert not [w for w in workers if Path(f"/proc/{w}").exists()]  # nothing left behind
     assert all("cycle" in r or "event" in r for r in read_log(log))  # no torn line either
-    again = armctl("move", "0.15", "0.0", "--config", str(CONFIG), "--port", served_port)
+    again = armctl("move", "0.15", "0.0", "--config", str(config), "--port", served_port)
     out, err = again.communicate(timeout=120)
     assert again.returncode == 0, out + err
     assert "in use" not in err
 
 
 @pytest.mark.skipif(not CONFIG.exists(), reason="needs the example config")
-def test_sighup_during_a_move_holds_and_writes_the_stop_record(served_port, tmp_path):
+def test_sighup_during_a_move_holds_and_writes_the_stop_record(served_port, config, tmp_path):
     log = tmp_path / "hup.jsonl"
-    mover = armctl("move", "-0.1", "0.15", "--config", str(CONFIG), "--port", served_port,
+    mover = armctl("move", "-0.1", "0.15", "--config", str(config), "--port", served_port,
                    "--log", str(log))
     wait_for_cycles(mover, log, 20)
     sent = time.monotonic()
