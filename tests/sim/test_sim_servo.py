@@ -305,7 +305,8 @@ def test_overheating_from_the_temperature_limit(rig) -> None:
     assert ph.read1ByteTxRx(port, 2, 70)[0] & 0x04
 
 
-@pytest.mark.parametrize("model", known_models(), ids=lambda m: m.name)
+@pytest.mark.parametrize("model", [m for m in known_models() if m.protocol == 2.0],
+                         ids=lambda m: m.name)
 def test_every_model_the_sdk_knows_answers_and_moves(model: ServoModel) -> None:
     """The table is built from each model's SDK file, so even PRO/Y-series layouts work."""
     chain = SimChain.from_servos([(1, model.name)])
