@@ -7,6 +7,13 @@ packet). Status Return Level (68): 0 answers only PING, 1 also the reads, 2 ever
 with a bad CRC addressed to one servo is answered with CRC Error (0x03) if that servo would
 answer the instruction; broadcast packets get no status except PING and the reads.
 
+A chain of Protocol 1.0 models (AX, MX "-P1") speaks Protocol 1.0 instead (`armctl.sim.chain1`):
+one servo model, two framings. Servos may share an ID (factory-fresh servos are all ID 1): they
+all execute what is sent to that ID, and their status packets collide on the wire, so the host
+reads garbage, as on a real bus where their bits overlap out of step. Each servo can be unplugged
+and plugged back (`disconnect`, `connect`, by its place in the chain) to walk through a motor
+setup one servo at a time.
+
 Transports (`armctl.sim.port.SimPortHandler`, `armctl.sim.pty_server`) feed bytes to `handle` and
 deliver the returned `StatusReply` packets after their delays.
 """
@@ -18,6 +25,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 from armctl.servo_models import ServoModel, model_by_name
+from armctl.sim import chain1
 from armctl.sim.clock import Clock, SimClock
 from armctl.sim.faults import NO_FAULTS, Faults
 from armctl.sim.protocol import (
@@ -31,6 +39,8 @@ from armctl.sim.protocol import (
     build_status,
     crc16,
 )
+from armctl.sim.protocol1 import PacketReceiver1
+from armctl.sim.protocol1 import build_status as build_status1
 from armctl.sim.servo import SimServo
 
 _READS = (Instruction.READ, Instruction.SYNC_READ, Instruction.BULK_READ,
@@ -72,15 +82,30 @@ class SimChain:
         baudrate: int = 1_000_000,
         faults: Faults = NO_FAULTS,
         reboot_time_s: float = 0.0,
+        protocol: float | None = None,
+        shared_ids: bool = False,
     ) -> None:
         self.clock = clock
         self.baudrate = baudrate
         self.reboot_time_s = reboot_time_s
         self._servos = list(servos)
         ids = [s.id for s in self._servos]
-        if len(set(ids)) != len(ids):
-            raise ValueError(f"duplicate servo IDs in the simulated chain: {sorted(ids)}")
-        self._receiver = PacketReceiver()
+        if len(set(ids)) != len(ids) and not shared_ids:
+            raise ValueError(f"duplicate servo IDs in the simulated chain: {sorted(ids)} "
+                             "(pass shared_ids=True to put them on one bus anyway)")
+        protocols = {s.model.protocol for s in self._servos}
+        if len(protocols) > 1:
+            raise ValueError("one simulated bus speaks one protocol; these models mix "
+                             "Protocol 1.0 and 2.0: "
+                             + ", ".join(sorted({s.model.name for s in self._servos})))
+        inferred = protocols.pop() if protocols else 2.0
+        if protocol is not None and float(protocol) != inferred:
+            raise ValueError(f"Protocol {float(protocol):g} was asked for, but the servos "
+                             f"speak Protocol {inferred:g}")
+        self.protocol = inferred
+        self._receiver = PacketReceiver1() if inferred == 1.0 else PacketReceiver()
+        self._handlers = chain1.HANDLERS if inferred == 1.0 else _HANDLERS
+        self._header_length = 2 if inferred == 1.0 else 7
         self.stats = ChainStats()
         self._faults = faults
         self._rng: random.Random = faults.rng()
@@ -96,6 +121,7 @@ class SimChain:
         firmware: int = 52,
         faults: Faults = NO_FAULTS,
         reboot_time_s: float = 0.0,
+        protocol: float | None = None,
     ) -> SimChain:
         """Build a chain: ``[(1, "XL430-W250"), ...]``; ``positions`` in ticks (default: zero).
 
@@ -115,10 +141,42 @@ class SimChain:
         for sid, model in specs:
             if not 0 <= sid <= 252:
                 raise ValueError(f"servo ID {sid} is outside 0..252")
-            resolved = model if isinstance(model, ServoModel) else model_by_name(model)
+            resolved = model if isinstance(model, ServoModel) else model_by_name(model, protocol)
             built.append(SimServo(sid, resolved, clock, position=start[sid], firmware=firmware,
                                   baudrate=baudrate))
-        return cls(built, clock, baudrate=baudrate, faults=faults, reboot_time_s=reboot_time_s)
+        return cls(built, clock, baudrate=baudrate, faults=faults, reboot_time_s=reboot_time_s,
+                   protocol=protocol)
+
+    @classmethod
+    def factory_fresh(
+        cls,
+        models: Iterable[str | ServoModel],
+        *,
+        clock: Clock | None = None,
+        connected: Iterable[int] | None = None,
+        firmware: int = 52,
+        faults: Faults = NO_FAULTS,
+        protocol: float | None = None,
+    ) -> SimChain:
+        """Servos straight from the box: every one ID 1 at its model's factory baud rate
+        (X series and MX: 57600; AX: 1 Mbps, as the e-manuals' initial values say), standing at
+        their zero tick. ``connected``: the places (0-based, in ``models`` order) plugged in at
+        the start (default: all); `connect`/`disconnect` change it later."""
+        clock = clock if clock is not None else SimClock()
+        built = []
+        for model in models:
+            resolved = model if isinstance(model, ServoModel) else model_by_name(model, protocol)
+            servo = SimServo(1, resolved, clock, firmware=firmware)
+            servo.factory_reset(0xFF)
+            built.append(servo)
+        chain = cls(built, clock, baudrate=built[0].baudrate if built else 57600,
+                    faults=faults, protocol=protocol, shared_ids=True)
+        if connected is not None:
+            keep = set(connected)
+            for place in range(len(built)):
+                if place not in keep:
+                    chain.disconnect(place)
+        return chain
 
     # ------------------------------------------------------------------ inspection
     @property
@@ -136,6 +194,27 @@ class SimChain:
     def integrate(self) -> None:
         for servo in self._servos:
             servo.integrate()
+
+    # ------------------------------------------------------------------ plugging
+    def _place(self, place: int) -> SimServo:
+        if not 0 <= place < len(self._servos):
+            raise IndexError(f"no servo at place {place} (the chain has "
+                             f"{len(self._servos)}: 0..{len(self._servos) - 1})")
+        return self._servos[place]
+
+    def connect(self, place: int) -> None:
+        """Plug the servo at ``place`` (0-based, in the order the chain was built) back in."""
+        self._place(place).connected = True
+
+    def disconnect(self, place: int) -> None:
+        """Unplug the servo at ``place``: it hears nothing and answers nothing (it keeps its
+        table, as a servo on the shelf keeps its EEPROM)."""
+        self._place(place).connected = False
+
+    def connect_only(self, *places: int) -> None:
+        """Exactly these places plugged in, every other servo unplugged."""
+        for place in range(len(self._servos)):
+            self._place(place).connected = place in places
 
     @property
     def faults(self) -> Faults:
@@ -162,9 +241,9 @@ class SimChain:
         now = self.clock.now()
         out = []
         for servo in self._servos:
-            if servo.id in faults.unplugged or servo.booting_until > now:
+            if not servo.connected or servo.id in faults.unplugged or servo.booting_until > now:
                 continue
-            if baudrate is not None and servo.baudrate not in (None, baudrate):
+            if not servo.hears(baudrate):
                 continue
             bits = faults.hardware_errors.get(servo.id)
             if bits:
@@ -172,22 +251,35 @@ class SimChain:
             out.append(servo)
         return sorted(out, key=lambda s: s.id)
 
-    def _reply(self, servo: SimServo, error: int, params: bytes = b"",
+    def reply(self, servo: SimServo, error: int, params: bytes = b"",
                servo_id: int | None = None) -> StatusReply:
         sid = servo.id if servo_id is None else servo_id
-        return StatusReply(sid, build_status(sid, servo.error_byte(error), params),
+        build = build_status1 if self.protocol == 1.0 else build_status
+        return StatusReply(sid, build(sid, servo.error_byte(error), params),
                            servo.return_delay_s)
 
     def _dispatch(self, packet: Packet, baudrate: int | None) -> list[StatusReply]:
         listeners = self._listeners(baudrate)
-        by_id = {s.id: s for s in listeners}
+        pid = packet.packet_id
+        sharing = [s for s in listeners if s.id == pid] if pid != BROADCAST_ID else []
+        if len(sharing) > 1:
+            # Several servos with this ID: each executes the packet, their answers collide.
+            others = [s for s in listeners if s.id != pid]
+            replies = [r for s in sharing for r in self._dispatch_to([s, *others], packet)]
+            return [_collide(replies)] if replies else []
+        return self._dispatch_to(listeners, packet)
+
+    def _dispatch_to(self, listeners: list[SimServo], packet: Packet) -> list[StatusReply]:
+        by_id: dict[int, SimServo] = {}
+        for servo in listeners:
+            by_id.setdefault(servo.id, servo)
         pid = packet.packet_id
         inst = packet.instruction
         if not packet.crc_ok:
             self.stats.crc_errors += 1
             servo = by_id.get(pid)
-            if servo is not None and self._answers(servo, inst):
-                return [self._reply(servo, ErrorCode.CRC)]
+            if servo is not None and self.answers(servo, inst):
+                return [self.reply(servo, ErrorCode.CRC)]
             return []
         self.stats.instruction_packets += 1
         addressed = listeners if pid == BROADCAST_ID else [by_id[pid]] if pid in by_id else []
@@ -195,17 +287,17 @@ class SimChain:
             servo.heard_instruction()
         if not addressed:
             return []
-        handler = _HANDLERS.get(inst)
+        handler = self._handlers.get(inst)
         if handler is None:
             if pid == BROADCAST_ID:
                 return []
             servo = addressed[0]
-            return [self._reply(servo, ErrorCode.INSTRUCTION)] if self._answers(servo, inst) \
+            return [self.reply(servo, ErrorCode.INSTRUCTION)] if self.answers(servo, inst) \
                 else []
         return handler(self, packet, addressed, by_id)
 
     @staticmethod
-    def _answers(servo: SimServo, inst: int) -> bool:
+    def answers(servo: SimServo, inst: int) -> bool:
         level = servo.status_return_level
         if inst == Instruction.PING:
             return True
@@ -220,7 +312,7 @@ class SimChain:
             number = servo.value("Model Number")
             fw = servo.value("Firmware Version") if "Firmware Version" in servo.layout.items \
                 else servo.firmware
-            out.append(self._reply(servo, ErrorCode.NONE,
+            out.append(self.reply(servo, ErrorCode.NONE,
                                    bytes((number & 0xFF, number >> 8, fw & 0xFF))))
         return out
 
@@ -231,19 +323,19 @@ class SimChain:
         if not self._unicast_only(packet):
             return []  # e-manual: a broadcast READ gets no status packet
         servo = addressed[0]
-        if not self._answers(servo, Instruction.READ):
+        if not self.answers(servo, Instruction.READ):
             return []
         if len(packet.params) != 4:
-            return [self._reply(servo, ErrorCode.DATA_LENGTH)]
+            return [self.reply(servo, ErrorCode.DATA_LENGTH)]
         error, data = servo.read(_u16(packet.params, 0), _u16(packet.params, 2))
-        return [self._reply(servo, error, data)]
+        return [self.reply(servo, error, data)]
 
     def _write_like(self, packet: Packet, addressed, op: str) -> list[StatusReply]:
         out = []
         params = packet.params
         for servo in addressed:
             sid = servo.id  # answer with the ID the host addressed, even if it was rewritten
-            answers = self._unicast_only(packet) and self._answers(servo, packet.instruction)
+            answers = self._unicast_only(packet) and self.answers(servo, packet.instruction)
             if len(params) < 3:
                 error = ErrorCode.DATA_LENGTH
             elif op == "write":
@@ -251,7 +343,7 @@ class SimChain:
             else:
                 error = servo.reg_write(_u16(params, 0), bytes(params[2:]))
             if answers:
-                out.append(self._reply(servo, error, servo_id=sid))
+                out.append(self.reply(servo, error, servo_id=sid))
         return out
 
     def _write(self, packet, addressed, _by_id):
@@ -265,33 +357,33 @@ class SimChain:
         for servo in addressed:
             sid = servo.id
             error = servo.action()
-            if self._unicast_only(packet) and self._answers(servo, packet.instruction):
-                out.append(self._reply(servo, error, servo_id=sid))
+            if self._unicast_only(packet) and self.answers(servo, packet.instruction):
+                out.append(self.reply(servo, error, servo_id=sid))
         return out
 
     def _factory_reset(self, packet, addressed, _by_id):
         if len(packet.params) != 1:
             servo = addressed[0]
-            if self._unicast_only(packet) and self._answers(servo, packet.instruction):
-                return [self._reply(servo, ErrorCode.DATA_LENGTH)]
+            if self._unicast_only(packet) and self.answers(servo, packet.instruction):
+                return [self.reply(servo, ErrorCode.DATA_LENGTH)]
             return []
         option = packet.params[0]
         if not self._unicast_only(packet) and option == 0xFF:
             return []  # e-manual: broadcast "reset all" is ignored (X-series FW42+)
         out = []
         for servo in addressed:
-            if self._unicast_only(packet) and self._answers(servo, packet.instruction):
+            if self._unicast_only(packet) and self.answers(servo, packet.instruction):
                 # The status goes out first, then the servo resets (its reply uses the old ID).
                 error = ErrorCode.NONE if option in (0xFF, 0x01, 0x02) else ErrorCode.DATA_RANGE
-                out.append(self._reply(servo, error))
+                out.append(self.reply(servo, error))
             servo.factory_reset(option, self.reboot_time_s)
         return out
 
     def _reboot(self, packet, addressed, _by_id):
         out = []
         for servo in addressed:
-            if self._unicast_only(packet) and self._answers(servo, packet.instruction):
-                out.append(self._reply(servo, ErrorCode.NONE))
+            if self._unicast_only(packet) and self.answers(servo, packet.instruction):
+                out.append(self.reply(servo, ErrorCode.NONE))
             servo.reboot(self.reboot_time_s)
         return out
 
@@ -299,8 +391,8 @@ class SimChain:
         out = []
         for servo in addressed:
             error = servo.clear(bytes(packet.params))
-            if self._unicast_only(packet) and self._answers(servo, packet.instruction):
-                out.append(self._reply(servo, error))
+            if self._unicast_only(packet) and self.answers(servo, packet.instruction):
+                out.append(self.reply(servo, error))
         return out
 
     def _sync_read(self, packet, _addressed, by_id, fast: bool = False):
@@ -331,12 +423,12 @@ class SimChain:
         answers: list[tuple[SimServo, int, bytes]] = []
         for sid, address, length in requests:
             servo = by_id.get(sid)
-            if servo is None or not self._answers(servo, Instruction.SYNC_READ):
+            if servo is None or not self.answers(servo, Instruction.SYNC_READ):
                 continue
             error, data = servo.read(address, length)
             answers.append((servo, error, data))
         if not fast:
-            return [self._reply(servo, error, data) for servo, error, data in answers]
+            return [self.reply(servo, error, data) for servo, error, data in answers]
         if not answers:
             return []
         # Fast read: one packet from ID 0xFE, per servo [error, id, data, crc]; the last CRC is
@@ -395,11 +487,25 @@ class SimChain:
             data = reply.data
             if faults.corrupt_status and self._rng.random() < faults.corrupt_status:
                 self.stats.corrupted_status += 1
-                index = self._rng.randrange(7, len(data))  # keep the header findable
+                index = self._rng.randrange(self._header_length, len(data))  # header stays
                 data = data[:index] + bytes((data[index] ^ (1 << self._rng.randrange(8)),)) \
                     + data[index + 1 :]
             out.append(StatusReply(reply.servo_id, data, reply.delay_s + faults.latency_s))
         return out
+
+
+def _collide(replies: list[StatusReply]) -> StatusReply:
+    """Status packets sent at once by servos sharing an ID, as the host receives them: the line
+    is low when any sender drives it low (bytes ANDed), each later sender one byte out of step
+    (an idle 0xFF first), so the result fails its checksum as a real collision does."""
+    merged = bytearray(replies[0].data)
+    for k, reply in enumerate(replies[1:], start=1):
+        shifted = b"\xff" * k + reply.data
+        if len(shifted) > len(merged):
+            merged += b"\xff" * (len(shifted) - len(merged))
+        for i, byte in enumerate(shifted):
+            merged[i] &= byte
+    return StatusReply(replies[0].servo_id, bytes(merged), replies[0].delay_s)
 
 
 _HANDLERS = {

@@ -8,6 +8,13 @@ by item name, from the e-manual's X-series control tables (XL430-W250 / XM430-W2
 
 Range checks answer Data Range Error (0x04); Goal Position outside Min/Max Position Limit answers
 Data Limit Error (0x06), as the e-manual's status-packet error table describes.
+
+Protocol 1.0 models (AX-12A/AX-18A and the MX "-P1" tables) have their own rules (`RULES_P1`,
+from the AX-12A / MX-28 e-manual pages): the EEPROM is everything below Torque Enable (24) too,
+but it is locked by Lock (47), not by torque; Goal Position outside CW/CCW Angle Limit (6, 8)
+is refused with the Angle Limit error bit. `ALIASES_P1` names the Protocol 1.0 item that plays
+each role the servo model asks for by its X-series name (CW Angle Limit is the Min Position
+Limit, Moving Speed the Profile Velocity, ...).
 """
 
 from __future__ import annotations
@@ -18,7 +25,7 @@ from dataclasses import dataclass, field
 from functools import cache
 from types import MappingProxyType
 
-from armctl.servo_models import ControlItem, ServoModel
+from armctl.servo_models import ControlItem, ServoModel, protocol1_baud_register
 
 Bound = int | str | None  # a number, an item name ("PWM Limit"), or "-" + item name
 
@@ -108,6 +115,67 @@ RULES: Mapping[str, ItemRule] = MappingProxyType({
     "Backup Ready": _ro(),
 })
 
+# Protocol 1.0 rules (AX-12A e-manual; MX-28 page for the MX items; `_P1_FAMILY` adjusts).
+RULES_P1: Mapping[str, ItemRule] = MappingProxyType({
+    # EEPROM area
+    "Model Number": _ro(),
+    "Firmware Version": _ro(),
+    "ID": ItemRule(default=1, lo=0, hi=253),
+    "Baud Rate": ItemRule(default=1, lo=0, hi=254),
+    "Return Delay Time": ItemRule(default=250, lo=0, hi=254),
+    "Drive Mode": ItemRule(default=0, lo=0, hi=3),
+    "Temperature Limit": ItemRule(default=70, lo=0, hi=150),
+    "Min Voltage Limit": ItemRule(default=60, lo=50, hi=250),
+    "Max Voltage Limit": ItemRule(default=140, lo=50, hi=250),
+    "Max Torque": ItemRule(default=1023, lo=0, hi=1023),
+    "Status Return Level": ItemRule(default=2, lo=0, hi=2),
+    "Alarm LED": ItemRule(default=36, lo=0, hi=127),
+    "Shutdown": ItemRule(default=36, lo=0, hi=127),
+    "Multi Turn Offset": ItemRule(default=0, lo=-24576, hi=24576, signed=True),
+    "Resolution Divider": ItemRule(default=1, lo=1, hi=4),
+    # RAM area
+    "Torque Enable": ItemRule(default=0, lo=0, hi=1),
+    "LED": ItemRule(default=0, lo=0, hi=1),
+    "CW Compliance Margin": ItemRule(default=1, lo=0, hi=255),
+    "CCW Compliance Margin": ItemRule(default=1, lo=0, hi=255),
+    "CW Compliance Slope": ItemRule(default=32, lo=0, hi=254),
+    "CCW Compliance Slope": ItemRule(default=32, lo=0, hi=254),
+    "D Gain": ItemRule(default=0, lo=0, hi=254),
+    "I Gain": ItemRule(default=0, lo=0, hi=254),
+    "P Gain": ItemRule(default=32, lo=0, hi=254),
+    "Goal Position": ItemRule(default=0, lo="Min Position Limit", hi="Max Position Limit",
+                              limit_error=True),
+    "Moving Speed": ItemRule(default=0, lo=0, hi=2047),
+    "Torque Limit": ItemRule(default=1023, lo=0, hi=1023),  # powers up at Max Torque
+    "Present Position": _ro(),
+    "Present Speed": _ro(),
+    "Present Load": _ro(),
+    "Present Voltage": _ro(),
+    "Present Temperature": _ro(),
+    "Registered": _ro(),
+    "Moving": _ro(),
+    "Lock": ItemRule(default=0, lo=0, hi=1),
+    "Punch": ItemRule(default=32, lo=0, hi=1023),
+    "Realtime Tick": _ro(),
+    "Current": _ro(default=2048),
+    "Torque Ctrl Mode Enable": ItemRule(default=0, lo=0, hi=1),
+    "Goal Torque": ItemRule(default=0, lo=0, hi=2047),
+    "Goal Acceleration": ItemRule(default=0, lo=0, hi=254),
+})
+_P1_FAMILY: tuple[tuple[tuple[str, ...], Mapping[str, Mapping[str, int]]], ...] = (
+    (("AX-18A",), {"Temperature Limit": {"default": 75}, "Max Torque": {"default": 983}}),
+    (("MX-",), {"Baud Rate": {"default": 34, "hi": 252}, "Temperature Limit": {"default": 80},
+                "Max Voltage Limit": {"default": 160}, "Punch": {"default": 0}}),
+)
+# The Protocol 1.0 item that plays the role SimServo asks for by its X-series name.
+ALIASES_P1: Mapping[str, str] = MappingProxyType({
+    "Min Position Limit": "CW Angle Limit",
+    "Max Position Limit": "CCW Angle Limit",
+    "Profile Velocity": "Moving Speed",
+    "Profile Acceleration": "Goal Acceleration",
+    "Registered Instruction": "Registered",
+})
+
 # Family differences the e-manual lists per model (name prefix -> item -> rule changes).
 _HIGH_VOLTAGE = {  # XM/XH/XD: 12 V parts with the wider voltage limits (XM430-W210 e-manual)
     "Max Voltage Limit": {"default": 160, "lo": 95, "hi": 160},
@@ -160,6 +228,13 @@ def baud_register(baudrate: int) -> int:
                      f"choose one of {sorted(BAUD_RATES.values())}")
 
 
+def baud_register_for(model: ServoModel, baudrate: int) -> int:
+    """The Baud Rate register value ``model`` uses for ``baudrate`` (Protocol 1.0: 2 Mbps/(v+1))."""
+    if model.protocol == 1.0:
+        return protocol1_baud_register(baudrate)
+    return baud_register(baudrate)
+
+
 def supply_decivolts(model: ServoModel) -> int:
     for prefixes, value in _SUPPLY_DECIVOLTS:
         if model.name.startswith(prefixes):
@@ -198,12 +273,14 @@ def _rule_for(model: ServoModel, name: str, ram: tuple[int, int]) -> ItemRule:
         return ItemRule(default=0, lo=ram[0], hi=ram[1])
     if name.startswith("Indirect Data"):
         return ItemRule(default=0, lo=0, hi=255)
-    if name in ("Max Position Limit", "Min Position Limit"):
+    if name in ("Max Position Limit", "Min Position Limit", "CW Angle Limit", "CCW Angle Limit"):
         # The SDK's [type info] tick range is the position range (X series: 0..4095).
-        default = model.max_tick if name.startswith("Max") else model.min_tick
-        return ItemRule(default=default, lo=model.min_tick, hi=model.max_tick, signed=True)
-    rule = RULES.get(name, ItemRule())
-    for prefixes, overrides in _FAMILY_OVERRIDES:
+        default = model.max_tick if name.startswith(("Max", "CCW")) else model.min_tick
+        return ItemRule(default=default, lo=model.min_tick, hi=model.max_tick,
+                        signed=model.protocol != 1.0)
+    p1 = model.protocol == 1.0
+    rule = (RULES_P1 if p1 else RULES).get(name, ItemRule())
+    for prefixes, overrides in (_P1_FAMILY if p1 else _FAMILY_OVERRIDES):
         if model.name.startswith(prefixes) and name in overrides:
             rule = ItemRule(**{**rule.__dict__, **overrides[name]})
     return rule

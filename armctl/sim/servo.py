@@ -9,6 +9,14 @@ reads -1 when no instruction arrives in time while torque is on, after which goa
 Data Range Error until 0 is written; Hardware Error Status (70) bits named in Shutdown (63)
 switch torque off, and every status packet then carries the alert bit (0x80).
 
+Protocol 1.0 models (AX, MX "-P1") run the same motion behind their own table: CW/CCW Angle Limit
+(6, 8) bound Goal Position (30), Moving Speed (32, 0 = the no-load speed) caps the speed, Goal
+Acceleration (73, MX, 8.583 deg/s^2, 0 = no limit) the acceleration, both Angle Limits 0 is wheel
+mode (Moving Speed with its direction bit 10 is the speed); Lock (47) locks the EEPROM until a
+reset, torque does not; an Alarm Shutdown error sets Torque Limit (34) to 0 instead of switching
+torque off (AX-12A e-manual, "Alarm LED / Alarm Shutdown"); the error bits are live conditions.
+Multi-turn mode and the MX-64/106 torque control mode are not simulated (the servo holds still).
+
 Motion is integrated lazily up to the clock's ``now()`` whenever the servo is touched.
 """
 
@@ -16,21 +24,31 @@ from __future__ import annotations
 
 import math
 
-from armctl.servo_models import ServoModel
+from armctl.servo_models import (
+    ServoModel,
+    decode_direction_bit,
+    encode_direction_bit,
+    protocol1_baud_matches,
+    protocol1_baud_rate,
+)
 from armctl.sim.clock import Clock
 from armctl.sim.control_table import (
+    ALIASES_P1,
     BAUD_RATES,
     ControlTableLayout,
     TableItem,
-    baud_register,
+    baud_register_for,
     layout_for,
     supply_decivolts,
 )
 from armctl.sim.protocol import ALERT_BIT, ErrorCode
+from armctl.sim.protocol1 import protocol1_error_byte
 
 _STEP_S = 0.001  # integration step while accelerating (1 ms)
 _RPM_PER_UNIT = 0.229  # Profile Velocity / Velocity Limit unit
 _RPM2_PER_UNIT = 214.577  # Profile Acceleration unit (velocity-based profile)
+_P1_DEG_S2_PER_UNIT = 8.583  # MX Goal Acceleration unit (MX-28 e-manual, "Goal Acceleration")
+_P1_CONDITION_BITS = 0x05  # input voltage, overheating: live conditions in Protocol 1.0
 _AMBIENT_C = 25.0
 _THERMAL_TAU_S = 120.0
 _GOAL_ITEMS = ("Goal PWM", "Goal Current", "Goal Velocity", "Goal Position")
@@ -41,6 +59,7 @@ _LIVE_ITEMS = frozenset({
     "Present Position", "Position Trajectory", "Present Velocity", "Velocity Trajectory",
     "Present Load", "Present Current", "Present PWM", "Present Input Voltage",
     "Present Temperature", "Moving", "Moving Status", "Realtime Tick", "Hardware Error Status",
+    "Present Speed", "Present Voltage", "Current",  # Protocol 1.0 names
 })
 
 
@@ -71,6 +90,8 @@ class SimServo:
         baudrate: int = 1_000_000,
     ) -> None:
         self.model = model
+        self.p1 = model.protocol == 1.0
+        self.connected = True  # False: unplugged from the bus (SimChain.disconnect)
         self.layout: ControlTableLayout = layout_for(model)
         self.clock = clock
         self.firmware = firmware
@@ -80,6 +101,10 @@ class SimServo:
             it.name: (it.address, it.address + it.size, it.rule.signed)
             for it in self.layout.items.values()
         }
+        self._alias: dict[str, str] = {}
+        if self.p1:
+            self._alias = {x: p for x, p in ALIASES_P1.items() if p in self._spans}
+            self._spans.update({x: self._spans[p] for x, p in self._alias.items()})
         # Live registers refreshed since the state last changed (refreshed on read, per item).
         self._fresh: set[str] = set()
         self._live_spans = tuple(
@@ -91,6 +116,7 @@ class SimServo:
         self.supply_decivolts = supply_decivolts(model)
         self.temperature_c = _AMBIENT_C
         self._hw_error = 0
+        self._held_error = 0  # Protocol 1.0: bits raised from outside, held until a reset
         self._pos = float(model.zero_tick if position is None else position)  # raw ticks
         self._vel = 0.0  # raw ticks/s
         self._acc = 0.0  # last acceleration, ticks/s^2 (for the load estimate)
@@ -102,7 +128,7 @@ class SimServo:
         self._load_defaults(keep=())
         self.set_value("ID", servo_id)
         if "Baud Rate" in self.layout.items:
-            self.set_value("Baud Rate", baud_register(baudrate))
+            self.set_value("Baud Rate", baud_register_for(model, baudrate))
         self._goal_to_present()
         self._fresh.clear()
 
@@ -152,7 +178,7 @@ class SimServo:
         if name in _LIVE_ITEMS:
             raise ValueError(f"{name!r} is computed by the simulated servo; use set_present_ticks, "
                              "set_temperature, set_supply_voltage or raise_hardware_error")
-        item = self.layout.items[name]
+        item = self.layout.items[self._alias.get(name, name)]
         self._cache.clear()
         self.mem[item.address : item.address + item.size] = _encode(value, item.size,
                                                                     item.rule.signed)
@@ -169,6 +195,8 @@ class SimServo:
             self.set_value("Firmware Version", self.firmware)
         for name, value in saved.items():
             self.set_value(name, value)
+        if "Torque Limit" in self.layout.items and "Max Torque" in self.layout.items:
+            self.set_value("Torque Limit", self._raw_value("Max Torque"))  # "ADD 14&15"
 
     # ------------------------------------------------------------------ public inspection API
     @property
@@ -180,7 +208,21 @@ class SimServo:
         """The bit rate it listens at; None for models whose table has no "Baud Rate" item."""
         if "Baud Rate" not in self.layout.items:
             return None
+        if self.p1:
+            return round(protocol1_baud_rate(self._get("Baud Rate")))
         return BAUD_RATES.get(self._get("Baud Rate"), 0)
+
+    def hears(self, baudrate: int | None) -> bool:
+        """Whether it understands a bus at ``baudrate`` (None: unknown, assume yes).
+
+        X series: the exact rate of its Baud Rate register; Protocol 1.0: within 3 % of
+        2 Mbps / (value + 1) (e-manual: "Less than 3% ... will not affect UART communication").
+        """
+        if baudrate is None or "Baud Rate" not in self.layout.items:
+            return True
+        if self.p1:
+            return protocol1_baud_matches(self._get("Baud Rate"), baudrate)
+        return self.baudrate == baudrate
 
     @property
     def status_return_level(self) -> int:
@@ -227,11 +269,15 @@ class SimServo:
         """Set Hardware Error Status bits now (a reboot clears them)."""
         self.integrate()
         self._hw_error |= bits & 0xFF
+        self._held_error |= bits & 0xFF
         self._apply_shutdown()
         self._fresh.clear()
 
     def error_byte(self, code: int) -> int:
-        """The status packet's Error field: the error number plus the alert bit."""
+        """The status packet's Error field: the error number plus the alert bit (Protocol 2.0);
+        the error bits of ``code`` and of the servo's present conditions (Protocol 1.0)."""
+        if self.p1:
+            return protocol1_error_byte(code, self._hw_error)
         return (int(code) & 0x7F) | (ALERT_BIT if self._hw_error else 0)
 
     # ------------------------------------------------------------------ protocol operations
@@ -283,11 +329,16 @@ class SimServo:
                              it.rule.signed)
             for it in items
         }
-        torque_on = self.torque_enabled and new_values.get("Torque Enable", 1) != 0
+        if self.p1:  # Lock (47) locks the EEPROM until a reset, and cannot be undone by a write
+            eeprom_locked = bool(self._get("Lock"))
+            if eeprom_locked and new_values.get("Lock", 1) == 0:
+                return ErrorCode.DATA_RANGE
+        else:
+            eeprom_locked = self.torque_enabled and new_values.get("Torque Enable", 1) != 0
         for it in items:
             if not it.rule.writable:
                 return ErrorCode.ACCESS
-            if it.eeprom and torque_on:
+            if it.eeprom and eeprom_locked:
                 return ErrorCode.ACCESS
             if it.name.startswith("Indirect Data"):
                 ref = self._raw_value_at_indirect(it.address)
@@ -296,7 +347,7 @@ class SimServo:
             if it.name in _GOAL_ITEMS and self.watchdog_tripped:
                 return ErrorCode.DATA_RANGE
             value = new_values[it.name]
-            if it.name == "Goal Position" and self._get("Operating Mode", 3) == 4:
+            if it.name == "Goal Position" and self._mode() == 4:
                 lo, hi = -1_048_575, 1_048_575  # extended position mode ignores the limits
                 if not lo <= value <= hi:
                     return ErrorCode.DATA_RANGE
@@ -319,9 +370,10 @@ class SimServo:
             return bound
         negate = bound.startswith("-")
         name = bound[1:] if negate else bound
+        name = self._alias.get(name, name)
         if name in pending:
             value = pending[name]
-        elif name in self.layout.items:
+        elif name in self._spans:
             value = self._raw_value(name)
         else:
             return None
@@ -404,7 +456,7 @@ class SimServo:
         """What REBOOT and FACTORY RESET share: defaults back (but ``keep``), errors cleared,
         standing still where it is, deaf for ``boot_time_s``."""
         self._load_defaults(keep=keep)
-        self._hw_error = 0
+        self._hw_error = self._held_error = 0
         self._vel = 0.0
         self._registered = None
         self._goal_to_present()
@@ -429,17 +481,35 @@ class SimServo:
         return ErrorCode.NONE
 
     # ------------------------------------------------------------------ motion
+    def _mode(self) -> int:
+        """The Operating Mode (X series); Protocol 1.0: wheel (1) when both Angle Limits are 0,
+        0 (no position control) in torque control mode, else joint (3)."""
+        if not self.p1:
+            return self._get("Operating Mode", 3)
+        if self._get("Torque Ctrl Mode Enable"):
+            return 0
+        if self._get("CW Angle Limit") == 0 and self._get("CCW Angle Limit") == 0:
+            return _VELOCITY_MODE
+        return 3
+
+    def _drives(self) -> bool:
+        """Whether the motor produces torque: Torque Enable, and (Protocol 1.0) a Torque Limit
+        above 0 (an Alarm Shutdown sets it to 0)."""
+        if not self.torque_enabled:
+            return False
+        return not self.p1 or self._get("Torque Limit", 1) > 0
+
     def _goal_to_present(self) -> None:
         self.set_value("Goal Position", round(self._pos) + self._get("Homing Offset"))
 
     def _apply_shutdown(self) -> None:
-        if self._hw_error & self._get("Shutdown") and self.torque_enabled:
-            self.set_value("Torque Enable", 0)
+        if self._hw_error & self._get("Shutdown") and self._drives():
+            self.set_value("Torque Limit" if self.p1 else "Torque Enable", 0)
             self._vel = 0.0
 
     def _time_based(self) -> bool:
         """Drive Mode (10) bit 2: Profile Velocity/Acceleration are times in ms, not rates."""
-        return bool(self._get("Drive Mode") & 0x04)
+        return not self.p1 and bool(self._get("Drive Mode") & 0x04)
 
     def _plan_time_based_move(self) -> None:
         """Time-based profile: the move takes Profile Velocity ms, ramps take Profile
@@ -463,6 +533,11 @@ class SimServo:
         if self._time_based():
             return self._move_limits[0] if self._move_limits else self._velocity_limit_ticks()
         unit = self._velocity_unit
+        if self.p1:  # Moving Speed, 0 meaning "as fast as it goes" (the no-load speed)
+            top = (self.model.no_load_speed_rad_s or 1023 * unit * self.model.rad_per_tick) \
+                / self.model.rad_per_tick
+            units = self._get("Moving Speed") & 0x3FF
+            return min(units * unit, top) if units else top
         limit = self._get("Velocity Limit")
         profile = self._get("Profile Velocity")
         units = min(profile, limit) if (profile and limit) else (profile or limit or 1023)
@@ -478,6 +553,8 @@ class SimServo:
         units = self._get("Profile Acceleration")
         if units <= 0:
             return math.inf
+        if self.p1:
+            return math.radians(units * _P1_DEG_S2_PER_UNIT) / self.model.rad_per_tick
         rad_s2 = units * _RPM2_PER_UNIT * 2 * math.pi / 3600.0
         return rad_s2 / self.model.rad_per_tick
 
@@ -503,12 +580,12 @@ class SimServo:
         self._fresh.clear()
 
     def _advance(self, until: float) -> None:
-        mode = self._get("Operating Mode", 3)
+        mode = self._mode()
         moving_mode = mode in _POSITION_MODES or mode == _VELOCITY_MODE
         dt_total = until - self._t
         if dt_total > 0:
             self._heat(dt_total)
-        if not self.torque_enabled or not moving_mode:
+        if not self._drives() or not moving_mode:
             self._vel = 0.0
             self._acc = 0.0
             self._t = until
@@ -516,7 +593,9 @@ class SimServo:
         vmax = self._vmax()
         amax = self._amax()
         if mode == _VELOCITY_MODE:
-            target_v = self._get("Goal Velocity") * self._velocity_unit
+            goal = decode_direction_bit(self._get("Moving Speed")) if self.p1 \
+                else self._get("Goal Velocity")
+            target_v = goal * self._velocity_unit
             while self._t < until:
                 self._step_velocity(target_v, amax, until - self._t)
             return
@@ -600,7 +679,7 @@ class SimServo:
         self.temperature_c += (steady - self.temperature_c) * alpha
 
     def _load_permille(self) -> float:
-        if not self.torque_enabled:
+        if not self._drives():
             return 0.0
         friction = 60.0 if self._vel else 0.0
         inertia = 0.02 * self._acc
@@ -609,6 +688,8 @@ class SimServo:
 
     def _check_limits(self) -> None:
         """Overheating and input-voltage errors from the limits in the table (bits 2 and 0)."""
+        if self.p1:  # Protocol 1.0 reports conditions as they are, not latched
+            self._hw_error &= ~_P1_CONDITION_BITS | self._held_error
         if self.temperature_c > self._get("Temperature Limit", 255):
             self._hw_error |= 0x04
         volts = self.supply_decivolts
@@ -626,8 +707,8 @@ class SimServo:
         goal = self._get("Goal Position")
         # Moving (122): 1 while the profile runs, i.e. until the goal is reached and it stops.
         moving = self._vel != 0.0 or (
-            self.torque_enabled
-            and self._get("Operating Mode", 3) in _POSITION_MODES
+            self._drives()
+            and self._mode() in _POSITION_MODES
             and goal != present
         )
         in_position = self.torque_enabled and abs(goal - present) <= 1
@@ -650,6 +731,12 @@ class SimServo:
             "Realtime Tick": int(self.clock.now() * 1000) % 32768,
             "Hardware Error Status": self._hw_error,
         }
+        # Protocol 1.0 style names (AX/MX, XL-320): direction-bit speed, 2048-centred Current.
+        values["Present Speed"] = encode_direction_bit(vel_units)
+        values["Present Voltage"] = volts
+        values["Current"] = 2048 + values["Present Current"]
+        if self.p1:
+            values["Present Load"] = encode_direction_bit(load)
         return values
 
     def set_temperature(self, celsius: float) -> None:
