@@ -1,4 +1,4 @@
-"""Simulated Dynamixel servos that speak Protocol 2.0 byte for byte.
+"""Simulated Dynamixel servos that speak Protocol 2.0 (and, for AX/MX-P1, 1.0) byte for byte.
 
     from armctl.sim import SimChain, SimPortHandler
     chain = SimChain.from_servos([(1, "XL430-W250"), (2, "XL430-W250")], positions=[2048, 2048])
@@ -14,11 +14,13 @@ from __future__ import annotations
 from armctl.sim.chain import SimChain, StatusReply
 from armctl.sim.clock import SimClock, WallClock
 from armctl.sim.faults import Faults
+from armctl.sim.hand import Hand
 from armctl.sim.port import PortCounters, SimPortHandler
 from armctl.sim.servo import SimServo
 
 __all__ = [
     "Faults",
+    "Hand",
     "PortCounters",
     "SimChain",
     "SimClock",

@@ -2,8 +2,10 @@
 
 Dispatch follows the e-manual's Protocol 2.0 "Instruction Details": PING (a broadcast ping is
 answered by every servo, in ID order), READ, WRITE, REG WRITE, ACTION, FACTORY RESET, REBOOT,
-CLEAR, SYNC READ / WRITE, BULK READ / WRITE, and the fast sync/bulk reads (one combined status
-packet). Status Return Level (68): 0 answers only PING, 1 also the reads, 2 everything. A packet
+CLEAR, CONTROL TABLE BACKUP, SYNC READ / WRITE, BULK READ / WRITE, and the fast sync/bulk reads
+(one combined status packet). A servo whose Secondary(Shadow) ID (12) is the packet's ID executes
+it and sends no status (e-manual X series, "Secondary ID (12)"). Status Return Level (68): 0
+answers only PING, 1 also the reads, 2 everything. A packet
 with a bad CRC addressed to one servo is answered with CRC Error (0x03) if that servo would
 answer the instruction; broadcast packets get no status except PING and the reads.
 
@@ -28,6 +30,7 @@ from armctl.servo_models import ServoModel, model_by_name
 from armctl.sim import chain1
 from armctl.sim.clock import Clock, SimClock
 from armctl.sim.faults import NO_FAULTS, Faults
+from armctl.sim.hand import Hand
 from armctl.sim.protocol import (
     BROADCAST_ID,
     HEADER,
@@ -84,6 +87,7 @@ class SimChain:
         reboot_time_s: float = 0.0,
         protocol: float | None = None,
         shared_ids: bool = False,
+        hand: Hand | None = None,
     ) -> None:
         self.clock = clock
         self.baudrate = baudrate
@@ -106,6 +110,7 @@ class SimChain:
         self._receiver = PacketReceiver1() if inferred == 1.0 else PacketReceiver()
         self._handlers = chain1.HANDLERS if inferred == 1.0 else _HANDLERS
         self._header_length = 2 if inferred == 1.0 else 7
+        self.set_hand(hand)
         self.stats = ChainStats()
         self._faults = faults
         self._rng: random.Random = faults.rng()
@@ -122,6 +127,7 @@ class SimChain:
         faults: Faults = NO_FAULTS,
         reboot_time_s: float = 0.0,
         protocol: float | None = None,
+        hand: Hand | None = None,
     ) -> SimChain:
         """Build a chain: ``[(1, "XL430-W250"), ...]``; ``positions`` in ticks (default: zero).
 
@@ -145,7 +151,7 @@ class SimChain:
             built.append(SimServo(sid, resolved, clock, position=start[sid], firmware=firmware,
                                   baudrate=baudrate))
         return cls(built, clock, baudrate=baudrate, faults=faults, reboot_time_s=reboot_time_s,
-                   protocol=protocol)
+                   protocol=protocol, hand=hand)
 
     @classmethod
     def factory_fresh(
@@ -194,6 +200,12 @@ class SimChain:
     def integrate(self) -> None:
         for servo in self._servos:
             servo.integrate()
+
+    def set_hand(self, hand: Hand | None) -> None:
+        """Let ``hand`` move the limp joints from now on (None: nobody touches them)."""
+        for servo in self._servos:
+            servo.integrate()
+            servo.hand = hand
 
     # ------------------------------------------------------------------ plugging
     def _place(self, place: int) -> SimServo:
@@ -261,6 +273,12 @@ class SimChain:
     def _dispatch(self, packet: Packet, baudrate: int | None) -> list[StatusReply]:
         listeners = self._listeners(baudrate)
         pid = packet.packet_id
+        if self.protocol == 2.0 and pid != BROADCAST_ID and packet.crc_ok:
+            for shadow in [s for s in listeners if s.secondary_id == pid and s.id != pid]:
+                handler = self._handlers.get(packet.instruction)
+                shadow.heard_instruction()
+                if handler is not None:  # executed silently: its status is never sent
+                    handler(self, packet, [shadow], {shadow.id: shadow})
         sharing = [s for s in listeners if s.id == pid] if pid != BROADCAST_ID else []
         if len(sharing) > 1:
             # Several servos with this ID: each executes the packet, their answers collide.
@@ -395,6 +413,16 @@ class SimChain:
                 out.append(self.reply(servo, error))
         return out
 
+    def _backup(self, packet, addressed, _by_id):
+        out = []
+        for servo in addressed:
+            error = servo.check_backup(bytes(packet.params))
+            if self._unicast_only(packet) and self.answers(servo, packet.instruction):
+                out.append(self.reply(servo, error))  # sent before a restore's reboot
+            if not error:
+                servo.backup(packet.params[0], self.reboot_time_s)
+        return out
+
     def _sync_read(self, packet, _addressed, by_id, fast: bool = False):
         params = packet.params
         if packet.packet_id != BROADCAST_ID or len(params) < 5:
@@ -517,6 +545,7 @@ _HANDLERS = {
     Instruction.FACTORY_RESET: SimChain._factory_reset,
     Instruction.REBOOT: SimChain._reboot,
     Instruction.CLEAR: SimChain._clear,
+    Instruction.BACKUP: SimChain._backup,
     Instruction.SYNC_READ: SimChain._sync_read,
     Instruction.FAST_SYNC_READ: SimChain._fast_sync_read,
     Instruction.SYNC_WRITE: SimChain._sync_write,

@@ -321,13 +321,33 @@ def _indirect_items(model: ServoModel) -> dict[str, ControlItem]:
     return out
 
 
+# Items the e-manual lists that the SDK's files leave out, by name prefix (X series: "Backup
+# Ready (147)", from firmware v45, XL430-W250 e-manual); added only where the bytes are free.
+_EXTRA_ITEMS: tuple[tuple[tuple[str, ...], Mapping[str, ControlItem]], ...] = (
+    (("XL", "XC", "XM", "XH", "XD", "XW", "2X"), {"Backup Ready": ControlItem(147, 1)}),
+)
+
+
+def _extra_items(model: ServoModel) -> dict[str, ControlItem]:
+    taken = {a for it in model.items.values() for a in range(it.address, it.address + it.size)}
+    out: dict[str, ControlItem] = {}
+    for prefixes, items in _EXTRA_ITEMS:
+        if model.protocol == 2.0 and model.name.startswith(prefixes):
+            for name, it in items.items():
+                span = set(range(it.address, it.address + it.size))
+                if name not in model.items and not span & taken:
+                    out[name] = it
+    return out
+
+
 @cache
 def layout_for(model: ServoModel) -> ControlTableLayout:
     """The simulated table of ``model`` (cached: one per model)."""
     raw: dict[str, ControlItem] = {}
     seen_addresses: set[int] = set()
     indirect = _indirect_items(model)
-    for name, item in list(indirect.items()) + list(model.items.items()):
+    for name, item in (list(indirect.items()) + list(model.items.items())
+                       + list(_extra_items(model).items())):
         if item.address in seen_addresses:
             continue  # an alias (e.g. "Indirect Address Write" = "Indirect Address 1")
         seen_addresses.add(item.address)

@@ -7,7 +7,13 @@ Profile Acceleration (108, 214.577 rev/min^2), 0 meaning "no limit" (then the Ve
 caps the speed, as the servo's own maximum); Bus Watchdog (98, 20 ms units) stops the servo and
 reads -1 when no instruction arrives in time while torque is on, after which goal writes answer
 Data Range Error until 0 is written; Hardware Error Status (70) bits named in Shutdown (63)
-switch torque off, and every status packet then carries the alert bit (0x80).
+switch torque off, and every status packet then carries the alert bit (0x80). As a real X-series
+servo does, Present Position wraps back into one turn (0..4095) at a reboot, when torque goes on
+in Position mode and when Operating Mode changes to Position (the absolute encoder knows only the
+angle within a turn); a Homing Offset outside +-1024 is ignored in Position mode (e-manual,
+"Homing Offset (20)"); Goal PWM (100) powers up at PWM Limit (36) and caps the output, so the
+speed, in every mode but PWM; Control Table Backup keeps the EEPROM, gains, profile and indirect
+addresses apart and brings them back. Torque-off joints can be moved by a scripted `Hand`.
 
 Protocol 1.0 models (AX, MX "-P1") run the same motion behind their own table: CW/CCW Angle Limit
 (6, 8) bound Goal Position (30), Moving Speed (32, 0 = the no-load speed) caps the speed, Goal
@@ -41,6 +47,7 @@ from armctl.sim.control_table import (
     layout_for,
     supply_decivolts,
 )
+from armctl.sim.hand import Hand
 from armctl.sim.protocol import ALERT_BIT, ErrorCode
 from armctl.sim.protocol1 import protocol1_error_byte
 
@@ -92,6 +99,8 @@ class SimServo:
         self.model = model
         self.p1 = model.protocol == 1.0
         self.connected = True  # False: unplugged from the bus (SimChain.disconnect)
+        self.hand: Hand | None = None  # moves the shaft while it is limp (SimChain(hand=...))
+        self._limp: tuple[float, float] | None = None  # (since, position then) for the hand
         self.layout: ControlTableLayout = layout_for(model)
         self.clock = clock
         self.firmware = firmware
@@ -124,6 +133,7 @@ class SimServo:
         self._last_instruction = self._t
         self._torque_on_since = self._t
         self._registered: tuple[int, bytes] | None = None
+        self._backup: dict[str, int] | None = None  # Control Table Backup (0x20)
         self.booting_until = -math.inf
         self._load_defaults(keep=())
         self.set_value("ID", servo_id)
@@ -197,6 +207,10 @@ class SimServo:
             self.set_value(name, value)
         if "Torque Limit" in self.layout.items and "Max Torque" in self.layout.items:
             self.set_value("Torque Limit", self._raw_value("Max Torque"))  # "ADD 14&15"
+        if "Goal PWM" in self.layout.items and "PWM Limit" in self.layout.items:
+            self.set_value("Goal PWM", self._raw_value("PWM Limit"))  # powers up at PWM Limit
+        if self._backup is not None and "Backup Ready" in self.layout.items:
+            self.set_value("Backup Ready", 1)  # the backup lives in its own flash area
 
     # ------------------------------------------------------------------ public inspection API
     @property
@@ -261,8 +275,9 @@ class SimServo:
     def set_present_ticks(self, ticks: int) -> None:
         """Move the output shaft from outside, as a hand does (with torque on it moves back)."""
         self.integrate()
-        self._pos = float(ticks) - self._get("Homing Offset")
+        self._pos = float(ticks) - self._offset()
         self._vel = 0.0
+        self._limp = None  # a hand that moves it starts again from here
         self._fresh.clear()
 
     def raise_hardware_error(self, bits: int) -> None:
@@ -389,6 +404,7 @@ class SimServo:
 
     def _store(self, address: int, data: bytes) -> None:
         before = {name: self._get(name) for name in ("Torque Enable", "Bus Watchdog")}
+        before["mode"] = self._mode()
         self._cache.clear()
         touched: set[str | None] = set()
         for offset, byte in enumerate(data):
@@ -411,8 +427,13 @@ class SimServo:
                 self.set_value("Torque Enable", 0)  # a shutdown error keeps torque off
             elif on and not before["Torque Enable"]:
                 self._torque_on_since = now
+                if not self.p1 and self._mode() == 3:
+                    self._wrap_one_turn()
             elif not on:
                 self._vel = 0.0
+        if "Operating Mode" in touched and self._mode() == 3 and before["mode"] != 3:
+            self._wrap_one_turn()
+            self._goal_to_present()
         if "Bus Watchdog" in touched:
             self._last_instruction = now
         if "Goal Position" in touched:
@@ -459,8 +480,52 @@ class SimServo:
         self._hw_error = self._held_error = 0
         self._vel = 0.0
         self._registered = None
+        self._limp = None
+        self._wrap_one_turn()
         self._goal_to_present()
         self.booting_until = self.clock.now() + boot_time_s
+        self._fresh.clear()
+
+    @property
+    def secondary_id(self) -> int | None:
+        """Secondary(Shadow) ID (12) when active (0..252): packets to it are executed silently."""
+        value = self._get("Secondary(Shadow) ID", 255)
+        return value if value <= 252 else None
+
+    _BACKUP_MAGIC = bytes((0x43, 0x54, 0x52, 0x4C))  # "CTRL"
+    _BACKUP_RAM = ("Velocity I Gain", "Velocity P Gain", "Position D Gain", "Position I Gain",
+                   "Position P Gain", "Feedforward 2nd Gain", "Feedforward 1st Gain",
+                   "Profile Acceleration", "Profile Velocity")
+
+    def check_backup(self, params: bytes) -> int:
+        """Control Table Backup (0x20): P1 0x01 store / 0x02 restore, then "CTRL"; torque off
+        only (e-manual Protocol 2.0, "Control Table Backup"). Returns the error number."""
+        if len(params) != 5:
+            return ErrorCode.DATA_LENGTH
+        if params[0] not in (0x01, 0x02) or bytes(params[1:]) != self._BACKUP_MAGIC:
+            return ErrorCode.DATA_RANGE
+        if self.torque_enabled or (params[0] == 0x02 and self._backup is None):
+            return ErrorCode.RESULT_FAIL
+        return ErrorCode.NONE
+
+    def backup(self, option: int, boot_time_s: float = 0.0) -> None:
+        """Store (0x01) the EEPROM, gains, profile and Indirect Addresses to the backup area
+        (Backup Ready := 1), or restore (0x02) them and reboot. Call after `check_backup`."""
+        self.integrate()
+        names = [it.name for it in self.layout.items.values()
+                 if it.eeprom or it.name in self._BACKUP_RAM
+                 or it.name.startswith("Indirect Address")]
+        if option == 0x01:
+            self._backup = {name: self._raw_value(name) for name in names
+                            if name not in _LIVE_ITEMS and self.layout.items[name].rule.writable}
+            self.set_value("Backup Ready", 1)
+            self._fresh.clear()
+            return
+        saved = dict(self._backup or {})
+        self.reboot(boot_time_s)
+        for name, value in saved.items():
+            self.set_value(name, value)
+        self._goal_to_present()
         self._fresh.clear()
 
     def clear(self, params: bytes) -> int:
@@ -472,10 +537,7 @@ class SimServo:
         self.integrate()
         if self._vel != 0.0:
             return ErrorCode.RESULT_FAIL
-        span = self.model.max_tick - self.model.min_tick + 1
-        self._pos = math.fmod(self._pos, span)
-        if self._pos < 0:
-            self._pos += span
+        self._wrap_one_turn()
         self._goal_to_present()
         self._fresh.clear()
         return ErrorCode.NONE
@@ -499,8 +561,41 @@ class SimServo:
             return False
         return not self.p1 or self._get("Torque Limit", 1) > 0
 
+    def _offset(self) -> int:
+        """Homing Offset as applied: ignored (0) in Position mode when outside +-1024."""
+        offset = self._get("Homing Offset")
+        if abs(offset) > 1024 and self._mode() == 3:
+            return 0
+        return offset
+
+    def _wrap_one_turn(self) -> None:
+        """The shaft's angle within one turn, as the absolute encoder reports it after a
+        restart (the turn count is lost)."""
+        span = self.model.max_tick - self.model.min_tick + 1
+        self._pos = math.fmod(self._pos, span)
+        if self._pos < 0:
+            self._pos += span
+
+    def _pwm_fraction(self) -> float:
+        """Goal PWM over the model's full PWM: the output's share, which caps the speed (in
+        every mode but PWM, 16). 1 where the table has no Goal PWM (Protocol 1.0)."""
+        if "Goal PWM" not in self.layout.items or "PWM Limit" not in self.layout.items:
+            return 1.0
+        full = self.layout.items["PWM Limit"].rule.hi or 885
+        return min(1.0, abs(self._get("Goal PWM")) / full)
+
+    def _pwm_speed_cap(self) -> float:
+        """Ticks/s the output allows at the present Goal PWM (no-load speed: the model's
+        default Velocity Limit, the e-manual's rated speed)."""
+        if self._pwm_fraction() >= 1.0:
+            return math.inf
+        rule = self.layout.items["Velocity Limit"].rule if "Velocity Limit" in self.layout.items \
+            else None
+        rated = (rule.default if rule is not None and rule.default else 1023) * self._velocity_unit
+        return self._pwm_fraction() * rated
+
     def _goal_to_present(self) -> None:
-        self.set_value("Goal Position", round(self._pos) + self._get("Homing Offset"))
+        self.set_value("Goal Position", round(self._pos) + self._offset())
 
     def _apply_shutdown(self) -> None:
         if self._hw_error & self._get("Shutdown") and self._drives():
@@ -519,7 +614,7 @@ class SimServo:
             return
         total = self._get("Profile Velocity") / 1000.0
         ramp = min(self._get("Profile Acceleration") / 1000.0, total / 2)
-        distance = abs(self._get("Goal Position") - self._get("Homing Offset") - self._pos)
+        distance = abs(self._get("Goal Position") - self._offset() - self._pos)
         if total <= 0 or distance == 0:
             return
         if ramp <= 0:
@@ -588,19 +683,31 @@ class SimServo:
         if not self._drives() or not moving_mode:
             self._vel = 0.0
             self._acc = 0.0
+            if not self._drives() and self.hand is not None and self.hand.moves(self.id):
+                if self._limp is None:
+                    self._limp = (self._t, self._pos)
+                since, start = self._limp
+                self._pos = start + self.hand.displacement(until - since) / self.model.rad_per_tick
             self._t = until
             return
-        vmax = self._vmax()
+        self._limp = None
+        vmax = min(self._vmax(), self._pwm_speed_cap())
         amax = self._amax()
+        if vmax <= 0.0:  # Goal PWM 0: no output
+            self._vel = self._acc = 0.0
+            self._t = until
+            return
         if mode == _VELOCITY_MODE:
             goal = decode_direction_bit(self._get("Moving Speed")) if self.p1 \
                 else self._get("Goal Velocity")
             target_v = goal * self._velocity_unit
+            cap = self._pwm_speed_cap()
+            target_v = max(-cap, min(cap, target_v))
             while self._t < until:
                 self._step_velocity(target_v, amax, until - self._t)
             return
         # Registers cannot change during one integration: read the goal once.
-        target = float(self._get("Goal Position") - self._get("Homing Offset"))
+        target = float(self._get("Goal Position") - self._offset())
         while self._t < until:
             error = target - self._pos
             if error == 0.0 and self._vel == 0.0:
@@ -699,7 +806,7 @@ class SimServo:
 
     def _live_values(self) -> dict[str, int]:
         """The computed registers' values from the physical state."""
-        offset = self._get("Homing Offset")
+        offset = self._offset()
         present = round(self._pos) + offset
         vel_units = round(self._vel / self._velocity_unit)
         load = round(self._load_permille())
