@@ -3,15 +3,24 @@
 Why: the in-process port only helps Python code in the same process. A pty looks like a USB
 serial adapter to everything else (Dynamixel Wizard under Wine, the SDK's examples, `armctl scan
 --port /dev/pts/K`), so the simulated chain can be tried with real tools. Time is the wall clock
-here. The baud rate a client sets on the pty (termios) is honoured like a real bus: servos whose
-Baud Rate register differs do not hear it (a rate without a termios constant, such as 4.5 Mbaud,
-reaches every servo).
+here. The baud rate a client sets on the pty is honoured like a real bus: servos whose Baud Rate
+register does not match it do not hear (the exact rate, custom ones such as 4.5 Mbaud included,
+is read with the TCGETS2 ioctl on Linux; elsewhere from the termios speed code).
+
+With ``pace=True`` the bytes take as long as on a wire: an instruction is heard 10 bit times per
+byte after it was written, each status packet starts its servo's Return Delay Time after the
+instruction (or the status before it) ended and is handed over when its last byte would have
+arrived. Without pacing the status packets come as soon as computed (plus the return delay), so a
+loop on the pty runs faster than the real bus would allow.
 """
 
 from __future__ import annotations
 
+import fcntl
 import os
 import select
+import struct
+import sys
 import termios
 import threading
 import time
@@ -20,26 +29,45 @@ import tty
 from armctl.sim.chain import SimChain
 from armctl.sim.clock import SimClock
 
-# termios speed code -> bit/s, for the rates a Dynamixel bus uses.
+# termios speed code -> bit/s, for the rates a Dynamixel bus uses (fallback without TCGETS2).
 _TERMIOS_BAUD = {
     getattr(termios, f"B{rate}"): rate
-    for rate in (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000)
+    for rate in (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000, 921600,
+                 1_000_000, 1_152_000, 1_500_000, 2_000_000, 2_500_000, 3_000_000, 3_500_000,
+                 4_000_000)
     if hasattr(termios, f"B{rate}")
 }
+# Linux: _IOR('T', 0x2A, struct termios2); c_ospeed is the 32-bit word at byte 40 of 44.
+_TCGETS2 = 0x802C542A
+_TERMIOS2_SIZE = 44
+_OSPEED_OFFSET = 40
+_SPIN_S = 0.0002  # sleep until this close to a paced deadline, then spin
+
+
+def _sleep_until(deadline: float) -> None:
+    """Wait until ``time.perf_counter()`` reaches ``deadline`` (sleep, then a short spin)."""
+    while True:
+        remaining = deadline - time.perf_counter()
+        if remaining <= 0:
+            return
+        time.sleep(remaining - _SPIN_S if remaining > 2 * _SPIN_S else 0)
 
 
 class PtyServer:
     """Serve ``chain`` on a new pseudo-terminal until `stop` is called.
 
     ``path`` is the slave device (``/dev/pts/K``) a client opens. The server keeps its own handle
-    on the slave so clients may open and close it as often as they like.
+    on the slave so clients may open and close it as often as they like. Hold ``lock`` to change
+    the chain (plug servos in and out, say) from another thread while it serves.
     """
 
-    def __init__(self, chain: SimChain) -> None:
+    def __init__(self, chain: SimChain, *, pace: bool = False) -> None:
         if isinstance(chain.clock, SimClock):
             raise ValueError("a pty is served in real time: build the chain with "
                              "clock=armctl.sim.WallClock()")
         self.chain = chain
+        self.pace = pace
+        self.lock = threading.Lock()
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         os.set_blocking(self._master, False)  # a client that never reads cannot stall us
@@ -66,27 +94,45 @@ class PtyServer:
                 except OSError:
                     time.sleep(poll_s)  # no client right now
                     continue
-                if not data:
-                    continue
-                for reply in self.chain.handle(data, baudrate=self.client_baudrate()):
-                    if reply.delay_s > 0:
-                        time.sleep(reply.delay_s)
-                    try:
-                        os.write(self._master, reply.data)
-                    except BlockingIOError:
-                        continue  # the client's input queue is full: the status is lost
-                    self.packets_out += 1
+                if data:
+                    self._answer(data, time.perf_counter())
         finally:
             self._serving = False
             self.close()
 
+    def _answer(self, data: bytes, received: float) -> None:
+        baudrate = self.client_baudrate()
+        byte_s = 10.0 / baudrate if (self.pace and baudrate) else 0.0
+        with self.lock:
+            replies = self.chain.handle(data, baudrate=baudrate)
+        t = received + len(data) * byte_s  # the instruction's last byte is in
+        for reply in replies:
+            t += reply.delay_s + len(reply.data) * byte_s
+            if self.pace:
+                _sleep_until(t)
+            elif reply.delay_s > 0:
+                time.sleep(reply.delay_s)
+            try:
+                os.write(self._master, reply.data)
+            except BlockingIOError:
+                continue  # the client's input queue is full: the status is lost
+            self.packets_out += 1
+
     def client_baudrate(self) -> int | None:
-        """The rate the client configured on the pty, or None if it is not a standard one."""
+        """The rate the client configured on the pty, or None if it cannot be told."""
+        if sys.platform.startswith("linux"):
+            try:
+                raw = fcntl.ioctl(self._slave, _TCGETS2, bytes(_TERMIOS2_SIZE))
+                speed = struct.unpack_from("I", raw, _OSPEED_OFFSET)[0]
+                if speed > 0:
+                    return int(speed)
+            except OSError:
+                pass
         try:
-            speed = termios.tcgetattr(self._slave)[5]
+            code = termios.tcgetattr(self._slave)[5]
         except (termios.error, OSError):
             return None
-        return _TERMIOS_BAUD.get(speed)
+        return _TERMIOS_BAUD.get(code)
 
     def close(self) -> None:
         for fd in (self._master, self._slave):

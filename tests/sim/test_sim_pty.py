@@ -3,11 +3,7 @@
 from __future__ import annotations
 
 import os
-import signal
-import subprocess
-import sys
 import threading
-from pathlib import Path
 
 import pytest
 from dynamixel_sdk import COMM_RX_TIMEOUT, COMM_SUCCESS, GroupSyncRead, PacketHandler, PortHandler
@@ -70,37 +66,11 @@ def test_pty_needs_the_wall_clock() -> None:
         PtyServer(SimChain.from_servos([(1, "XL430-W250")], clock=SimClock()))
 
 
-# The `sim` command group alone, as armctl.cli mounts it (other groups cannot break this test).
-_RUN_SIM_GROUP = """
-import argparse, sys
-from armctl.cli import sim
-parser = argparse.ArgumentParser(prog="armctl")
-sim.register(parser.add_subparsers(dest="command"))
-args = parser.parse_args(sys.argv[1:])
-sys.exit(args.func(args))
-"""
-
-
-def test_cli_serve_prints_the_device_first_and_stops_on_sigterm() -> None:
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
-    proc = subprocess.Popen(
-        [sys.executable, "-c", _RUN_SIM_GROUP, "sim", "serve",
-         "--servos", "1:XL430-W250,7:XM430-W350"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-    )
-    try:
-        assert proc.stdout is not None
-        first = proc.stdout.readline().strip()
-        assert first.startswith("serving 2 servos on /dev/"), first
-        port = _open(first.rsplit(" ", 1)[-1])
+def test_cli_serve_prints_the_device_first_and_stops_on_sigterm(sim_serve) -> None:
+    with sim_serve("--servos", "1:XL430-W250,7:XM430-W350") as (_, path):
+        port = _open(path)
         try:
             assert ph.ping(port, 7)[:2] == (1020, COMM_SUCCESS)
             assert ph.read1ByteTxRx(port, 1, 64) == (0, COMM_SUCCESS, 0)
         finally:
             port.closePort()
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=10) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
