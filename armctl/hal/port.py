@@ -110,8 +110,12 @@ def open_port(
             from armctl.sim.clock import SimClock
 
             clock = SimClock()
+        from armctl.sim.hand import Hand
+
+        # A scripted hand swings joints left limp for a second, so `calibrate --port sim` runs.
         chain = SimChain.from_servos(list(servos), clock=clock, baudrate=baudrate,
-                                     positions=list(positions) if positions is not None else None)
+                                     positions=list(positions) if positions is not None else None,
+                                     hand=Hand())
         port = _timed(SimPortHandler)(chain, clock=clock)
     else:
         _check_device(name)
