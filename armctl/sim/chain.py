@@ -477,15 +477,21 @@ class SimChain:
         params = packet.params
         if packet.packet_id != BROADCAST_ID or len(params) < 4:
             return []
-        address, length = _u16(params, 0), _u16(params, 2)
-        stride = 1 + length
-        if length == 0 or (len(params) - 4) % stride:
-            return []
-        for i in range(4, len(params), stride):
-            servo = by_id.get(params[i])
-            if servo is not None:
-                servo.write(address, bytes(params[i + 1 : i + stride]))
+        self.sync_write_entries(by_id, _u16(params, 0), _u16(params, 2), bytes(params[4:]))
         return []
+
+    @staticmethod
+    def sync_write_entries(by_id: Mapping[int, SimServo], address: int, length: int,
+                           entries: bytes) -> None:
+        """SYNC WRITE's (ID, ``length`` data bytes) entries, both protocols: each servo present
+        writes its bytes at ``address``; a malformed list is ignored whole."""
+        stride = 1 + length
+        if length == 0 or len(entries) % stride:
+            return
+        for i in range(0, len(entries), stride):
+            servo = by_id.get(entries[i])
+            if servo is not None:
+                servo.write(address, entries[i + 1 : i + stride])
 
     def _bulk_write(self, packet, _addressed, by_id):
         params = packet.params

@@ -89,16 +89,8 @@ def reset(chain: SimChain, packet: Packet, addressed, _by_id) -> list[StatusRepl
 
 def sync_write(chain: SimChain, packet: Packet, _addressed, by_id) -> list[StatusReply]:
     params = packet.params
-    if _unicast(packet) or len(params) < 2:
-        return []
-    address, length = params[0], params[1]
-    stride = 1 + length
-    if length == 0 or (len(params) - 2) % stride:
-        return []
-    for i in range(2, len(params), stride):
-        servo = by_id.get(params[i])
-        if servo is not None:
-            servo.write(address, bytes(params[i + 1 : i + stride]))
+    if not _unicast(packet) and len(params) >= 2:
+        chain.sync_write_entries(by_id, params[0], params[1], bytes(params[2:]))
     return []
 
 

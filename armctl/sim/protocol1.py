@@ -16,7 +16,7 @@ from __future__ import annotations
 from enum import IntEnum
 
 from armctl.servo_models import PROTOCOL1_ERROR_BITS
-from armctl.sim.protocol import ErrorCode, Packet
+from armctl.sim.protocol import ErrorCode, Packet, PacketReceiver
 
 HEADER = bytes((0xFF, 0xFF))
 BROADCAST_ID = 0xFE
@@ -76,29 +76,9 @@ def build_status(packet_id: int, error: int, params: bytes | bytearray = b"") ->
     return build_packet(packet_id, bytes((error,)) + bytes(params))
 
 
-class PacketReceiver1:
-    """Incremental Protocol 1.0 receiver with the same contract as `protocol.PacketReceiver`:
-    feed bytes, get whole `Packet`s (``crc_ok`` is the checksum check); a partial packet is
-    dropped after a silent gap of ``gap_s``."""
-
-    def __init__(self, gap_s: float = 0.005) -> None:
-        self._buffer = bytearray()
-        self._last_byte_time: float | None = None
-        self._gap_s = gap_s
-
-    def reset(self) -> None:
-        self._buffer.clear()
-
-    def feed(self, data: bytes | bytearray, now: float = 0.0) -> list[Packet]:
-        if (self._buffer and self._last_byte_time is not None
-                and now - self._last_byte_time > self._gap_s):
-            self._buffer.clear()
-        self._last_byte_time = now
-        self._buffer.extend(data)
-        packets: list[Packet] = []
-        while (packet := self._next_packet()) is not None:
-            packets.append(packet)
-        return packets
+class PacketReceiver1(PacketReceiver):
+    """`protocol.PacketReceiver` (feed bytes, get whole `Packet`s, a partial packet dropped after
+    a silent gap) for Protocol 1.0 packets; ``crc_ok`` is the checksum check."""
 
     def _next_packet(self) -> Packet | None:
         buf = self._buffer

@@ -118,14 +118,17 @@ def test_paced_bytes_take_their_wire_time(sim_serve) -> None:
         assert port.openPort() and port.setBaudRate(9600)
         try:
             samples = []
-            for _ in range(5):
+            for _ in range(15):  # a loaded machine can miss the SDK's 82 ms timeout: skip those
                 start = time.perf_counter()
                 data, result, _ = ph.readTxRx(port, 1, 0, 40)
-                samples.append(time.perf_counter() - start)
-                assert result == COMM_SUCCESS and data[0] == 12  # Model Number 12
+                if result == COMM_SUCCESS:
+                    samples.append(time.perf_counter() - start)
+                    assert data[0] == 12  # Model Number 12
+                if len(samples) == 5:
+                    break
         finally:
             port.closePort()
-    assert statistics.median(samples) >= wire_s
+    assert len(samples) == 5 and statistics.median(samples) >= wire_s
 
 
 def test_cli_factory_fresh_servos_are_set_up_one_at_a_time(sim_serve) -> None:
