@@ -41,16 +41,17 @@ _TERMIOS_BAUD = {
 _TCGETS2 = 0x802C542A
 _TERMIOS2_SIZE = 44
 _OSPEED_OFFSET = 40
-_SPIN_S = 0.0002  # sleep until this close to a paced deadline, then spin
+_SPIN_S = 0.002  # sleep until this close to a paced deadline, then spin (a wake-up
+# on a loaded machine can take a millisecond; a 1 Mbaud cycle is about one)
 
 
 def _sleep_until(deadline: float) -> None:
     """Wait until ``time.perf_counter()`` reaches ``deadline`` (sleep, then a short spin)."""
-    while True:
-        remaining = deadline - time.perf_counter()
-        if remaining <= 0:
-            return
-        time.sleep(remaining - _SPIN_S if remaining > 2 * _SPIN_S else 0)
+    remaining = deadline - time.perf_counter()
+    if remaining > _SPIN_S:
+        time.sleep(remaining - _SPIN_S)
+    while time.perf_counter() < deadline:  # no sleep(0): a yield can cost a whole time slice
+        pass
 
 
 class PtyServer:
