@@ -65,6 +65,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     serve.add_argument("--return-delay-us", type=int, metavar="US",
                        help="set every servo's Return Delay Time (2 us units; 0..508 us) "
                        "(default: the factory 500 us)")
+    serve.add_argument("--temperature", metavar="ID:CELSIUS,...",
+                       help="start these servos this hot (they cool toward 25 C over minutes)")
+    serve.add_argument("--voltage", type=float, metavar="VOLTS",
+                       help="the supply voltage every servo measures (default: 12 V; 5 V for "
+                       "XL330)")
     serve.add_argument("--drop", type=float, default=0.0, metavar="FRACTION",
                        help="fraction of status packets to drop (fault injection)")
     serve.add_argument("--corrupt", type=float, default=0.0, metavar="FRACTION",
@@ -120,6 +125,21 @@ def _places(text: str, count: int, flag: str) -> list[int]:
             raise InputError(f"{flag}: expected places 1..{count} separated by commas, "
                              f"got {part!r}")
         out.append(int(part) - 1)
+    return out
+
+
+def _temperatures(text: str) -> list[tuple[int, float]]:
+    """``"2:80,3:75"`` -> ``[(2, 80.0), (3, 75.0)]``."""
+    out = []
+    for part in (p.strip() for p in text.split(",") if p.strip()):
+        sid, sep, value = part.partition(":")
+        try:
+            out.append((int(sid), float(value)))
+        except ValueError:
+            raise InputError(f"--temperature: expected ID:CELSIUS like 2:80, got {part!r}") \
+                from None
+        if not sep or not -40.0 <= out[-1][1] <= 200.0:
+            raise InputError(f"--temperature: expected ID:CELSIUS like 2:80, got {part!r}")
     return out
 
 
@@ -202,6 +222,17 @@ def _serve(args: argparse.Namespace) -> int:
     if args.return_delay_us is not None:
         for servo in chain.servos:
             servo.set_value("Return Delay Time", args.return_delay_us // 2)
+    if args.voltage is not None:
+        if not 0.0 <= args.voltage <= 25.0:
+            raise InputError(f"--voltage must be 0..25 V, got {args.voltage}")
+        for servo in chain.servos:
+            servo.set_supply_voltage(args.voltage)
+    for sid, celsius in _temperatures(args.temperature or ""):
+        hot = [s for s in chain.servos if s.id == sid]
+        if not hot:
+            raise InputError(f"--temperature: no servo with ID {sid}")
+        for servo in hot:
+            servo.set_temperature(celsius)
     server = PtyServer(chain, pace=args.pace)
 
     def _stop(signum: int, frame: FrameType | None) -> None:
