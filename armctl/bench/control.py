@@ -355,17 +355,16 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
     """The loop on `armctl sim serve --pace` (bytes take as long as on the wire, Return Delay
     0) over its pty, at ``rate_hz``: the rate achieved and the overruns against the bus's
     theoretical limit (one sync write and one sync read of 3 servos a cycle, 10 bits a byte).
-    None where there is no pty or the server lacks pacing."""
+    ``{"error": ...}`` where the server cannot be started or misses its statuses."""
     import re
     import subprocess
     import sys
     import tempfile
     from pathlib import Path
 
-    from armctl.control.session import session
+    from armctl.errors import ArmctlError
     from armctl.hal.arm import nominal_for
     from armctl.hal.calibration import save_calibration
-    from armctl.kinematics.targets import Target
 
     config = bench_config()
     cli = "import sys; from armctl.cli import main; sys.exit(main(sys.argv[1:]))"
@@ -383,25 +382,12 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
             save_calibration(nominal_for(config), calib)
             paced = replace(config, calibration=calib,
                             bus=replace(config.bus, port=match[1], baudrate=baudrate,
-                                        latency_timer_ms=1.0),
+                                        latency_timer_ms=1.0, timeout_ms=20.0),
                             control=replace(config.control, rate_hz=rate_hz))
-            with session(paced) as ctl:
-                for _ in range(200):  # settle in: the first cycles pay for page faults
-                    ctl.cycle()
-                before = ctl.stats()
-                start = time.monotonic()
-                k = 0
-                r = 0.17
-                while time.monotonic() - start < seconds:
-                    if k % 250 == 0:
-                        a = 2 * math.pi * k / 5000
-                        with contextlib.suppress(Exception):
-                            ctl.set_targets([Target(config.arm.n - 1,
-                                                    (r * math.cos(a), r * math.sin(a)))])
-                    ctl.cycle()
-                    k += 1
-                elapsed = time.monotonic() - start
-                after = ctl.stats()
+            try:
+                cycles, elapsed, overruns = _paced_run(paced, seconds)
+            except ArmctlError as exc:  # a pty server starved of CPU misses its statuses
+                return {"error": str(exc)}
     finally:
         server.send_signal(2)
         try:
@@ -411,7 +397,30 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
             server.communicate()
     bytes_per_cycle = 91  # sync write (3 x 4 bytes) + sync read instruction + 3 statuses
     limit = baudrate / (BITS_PER_BYTE * bytes_per_cycle)
-    achieved = k / elapsed
-    return {"rate_hz": rate_hz, "baud": baudrate, "cycles": k, "achieved_hz": achieved,
-            "bus_limit_hz": limit, "share_of_limit": achieved / limit,
-            "overruns": after.overruns - before.overruns}
+    achieved = cycles / elapsed
+    return {"rate_hz": rate_hz, "baud": baudrate, "cycles": cycles, "achieved_hz": achieved,
+            "bus_limit_hz": limit, "share_of_limit": achieved / limit, "overruns": overruns}
+
+
+def _paced_run(config: Any, seconds: float) -> tuple[int, float, int]:
+    """Cycles run, wall seconds and overruns of a session on `config` sweeping a circle."""
+    from armctl.control.session import session
+    from armctl.errors import SafetyStop
+    from armctl.kinematics.targets import Target
+
+    with session(config) as ctl:
+        for _ in range(200):  # settle in: the first cycles pay for page faults
+            ctl.cycle()
+        before = ctl.stats().overruns
+        start = time.monotonic()
+        k = 0
+        r = 0.17
+        while time.monotonic() - start < seconds:
+            if k % 250 == 0:
+                a = 2 * math.pi * k / 5000
+                with contextlib.suppress(SafetyStop):  # points inside a post are refused
+                    ctl.set_targets([Target(config.arm.n - 1,
+                                            (r * math.cos(a), r * math.sin(a)))])
+            ctl.cycle()
+            k += 1
+        return k, time.monotonic() - start, ctl.stats().overruns - before
