@@ -113,3 +113,22 @@ def test_sighup_during_a_move_holds_and_writes_the_stop_record(served_port, conf
     last = list(read_log(log))[-1]
     assert last["event"] == "stop" and last["reason"] == "stopped by SIGHUP"
     assert last["done"] == "holding"
+
+
+@pytest.mark.skipif(not CONFIG.exists(), reason="needs the example config")
+def test_scan_and_calibrate_during_a_move_are_refused_and_the_move_completes(served_port, config,
+                                                                           tmp_path):
+    log = tmp_path / "move.jsonl"
+    # A long move (around a post, about 8 s): the others start while it runs.
+    mover = armctl("move", "-0.1", "0.15", "--config", str(config), "--port", served_port,
+                   "--log", str(log))
+    wait_for_cycles(mover, log, 10)
+    for argv in (("scan",), ("calibrate", "--out", str(tmp_path / "cal.yaml"))):
+        other = armctl(*argv, "--config", str(config), "--port", served_port)
+        out, err = other.communicate(timeout=60)
+        assert other.returncode == 1, out + err
+        assert "in use by another armctl" in err and err.count("\n") == 1
+        assert mover.poll() is None  # still moving: it was refused, not simply after it
+    out, err = mover.communicate(timeout=120)
+    assert mover.returncode == 0, out + err
+    assert not (tmp_path / "cal.yaml").exists()
