@@ -18,7 +18,7 @@ import math
 import signal
 import sys
 from collections.abc import Callable, Iterator, Sequence
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -68,7 +68,7 @@ class StopSignals:
         self.fired: int | None = None
         self._raised = False
         self._shielded = 0
-        self._previous: dict[int, Any] = {}
+        self._previous: dict[int, Callable[[int, object], object] | int | None] = {}
 
     def _error(self, signum: int) -> BaseException:
         self._raised = True

@@ -14,13 +14,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Any
 
 import numpy as np
 
 from armctl.control.ascii_art import LEGEND, draw
 from armctl.control.loop import Controller, Cycle, with_method
 from armctl.errors import SafetyStop
+from armctl.hal.arm import ServoStatus
 from armctl.kinematics.fk import forward
 from armctl.kinematics.model import Arm
 from armctl.kinematics.settings import METHODS
@@ -81,7 +81,7 @@ class Teleop:
     """A teleop session on a controller: keys in, cycles run, a view out."""
 
     def __init__(self, controller: Controller, home: Sequence[float],
-                 status: Callable[[], Sequence[Any]] | None = None,
+                 status: Callable[[], Sequence[ServoStatus]] | None = None,
                  tolerance: float = 1e-3) -> None:
         self.c = controller
         self.tolerance = tolerance
@@ -89,7 +89,7 @@ class Teleop:
         self.home_q = np.asarray(home, dtype=float)
         self._base_settings = controller.settings
         self._status_fn = status
-        self.servos: tuple[Any, ...] = ()
+        self.servos: tuple[ServoStatus, ...] = ()
         self._status_at = -math.inf
         q = controller.start() if controller.q_cmd is None else controller.q_cmd
         pose = forward(self.arm, q)
@@ -216,7 +216,7 @@ class Teleop:
         return cyc
 
 
-def _fmt_status(s: Any) -> str:
+def _fmt_status(s: ServoStatus) -> str:
     """One servo's health line (the HAL's `ServoStatus`)."""
     err = ",".join(s.hardware_errors) if s.hardware_errors else "ok"
     if s.load_percent is not None:
