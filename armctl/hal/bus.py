@@ -143,6 +143,17 @@ def lost_port(port: PortHandler, exc: BaseException) -> CommError:
                      "the adapter's power")
 
 
+def exchange(port: PortHandler, call: Callable[[], int]) -> int:
+    """One group exchange of the cycle (``txRxPacket``/``txPacket``) on a port free for it; a
+    vanished port is `lost_port`'s CommError. A plain call, not `port_guard`: a generator-based
+    context manager costs ~1 µs a use, twice a cycle."""
+    port.is_using = False  # an aborted exchange leaves the SDK's flag set
+    try:
+        return call()
+    except _PORT_ERRORS as exc:
+        raise lost_port(port, exc) from None
+
+
 class _SyncRead(GroupSyncRead):
     """The SDK's GroupSyncRead, keeping what its rxPacket throws away: each status's error byte
     (so a hardware alert is seen on the cycle it happens) and which ID failed to answer."""
@@ -359,11 +370,7 @@ class SyncReader:
         retries count per servo per cycle, and the servo named by the error is the one that
         really stopped answering, not whichever status happened to be lost first."""
         group = self.group
-        self.bus.port.is_using = False
-        try:
-            result = group.txRxPacket()
-        except _PORT_ERRORS as exc:
-            raise lost_port(self.bus.port, exc) from None
+        result = exchange(self.bus.port, group.txRxPacket)
         if result != COMM_SUCCESS:
             failed = group.failed_id
             if failed is None:  # nothing was read at all (the packet did not go out)
@@ -439,11 +446,7 @@ class SyncWriter:
             param.extend(data)
         group.param = param
         group.is_param_changed = False
-        self.bus.port.is_using = False
-        try:
-            result = group.txPacket()
-        except _PORT_ERRORS as exc:
-            raise lost_port(self.bus.port, exc) from None
+        result = exchange(self.bus.port, group.txPacket)
         if result != COMM_SUCCESS:
             raise CommError(
                 f"sync write of {len(self.ids)} servos failed on {self.bus.port.getPortName()} "

@@ -5,10 +5,8 @@ with a stop record."""
 
 from __future__ import annotations
 
-import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -18,12 +16,6 @@ from armctl.control.log import read_log
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "xl430_3link.yaml"
-CLI = "import sys; from armctl.cli import main; sys.exit(main(sys.argv[1:]))"
-
-
-def armctl(*argv: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-c", CLI, *argv], cwd=ROOT, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
 def wait_for_cycles(proc: subprocess.Popen, log: Path, lines: int) -> None:
@@ -33,6 +25,14 @@ def wait_for_cycles(proc: subprocess.Popen, log: Path, lines: int) -> None:
             return
         time.sleep(0.05)
     raise AssertionError(f"no {lines} log lines: {proc.poll()} {log.exists()}")
+
+
+def moving(armctl, config: Path, port: str, target: tuple[str, str], log: Path,
+           lines: int) -> subprocess.Popen:
+    """`armctl move` to `target` on `port`, once its log has `lines` lines."""
+    mover = armctl("move", *target, "--config", str(config), "--port", port, "--log", str(log))
+    wait_for_cycles(mover, log, lines)
+    return mover
 
 
 def children_of(pid: int) -> list[int]:
@@ -59,31 +59,13 @@ def config(tmp_path) -> Path:
     return path
 
 
-@pytest.fixture
-def served_port():
-    server = armctl("sim", "serve", "--config", str(CONFIG))
-    try:
-        first = server.stdout.readline()
-        match = re.search(r"(/dev/pts/\d+)", first)
-        assert match, first + server.stderr.read()
-        yield match[1]
-    finally:
-        server.send_signal(signal.SIGINT)
-        try:
-            server.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.communicate()
-
-
 @pytest.mark.skipif(not CONFIG.exists() or not Path("/proc").is_dir(),
                     reason="needs the example config and /proc")
-def test_after_kill_9_the_next_move_on_the_port_runs_at_once(served_port, config, tmp_path):
+def test_after_kill_9_the_next_move_on_the_port_runs_at_once(served_port, config, tmp_path,
+                                                            run_armctl):
     log = tmp_path / "killed.jsonl"
     # A target behind a post: the move plans, so the planner's worker is running.
-    mover = armctl("move", "0.05", "0.15", "--config", str(config), "--port", served_port,
-                   "--log", str(log))
-    wait_for_cycles(mover, log, 30)
+    mover = moving(run_armctl, config, served_port, ("0.05", "0.15"), log, 30)
     workers = children_of(mover.pid)
     mover.send_signal(signal.SIGKILL)
     mover.communicate(timeout=10)
@@ -92,18 +74,17 @@ def test_after_kill_9_the_next_move_on_the_port_runs_at_once(served_port, config
         time.sleep(0.05)
     assert not [w for w in workers if Path(f"/proc/{w}").exists()]  # nothing left behind
     assert all("cycle" in r or "event" in r for r in read_log(log))  # no torn line either
-    again = armctl("move", "0.15", "0.0", "--config", str(config), "--port", served_port)
+    again = run_armctl("move", "0.15", "0.0", "--config", str(config), "--port", served_port)
     out, err = again.communicate(timeout=120)
     assert again.returncode == 0, out + err
     assert "in use" not in err
 
 
 @pytest.mark.skipif(not CONFIG.exists(), reason="needs the example config")
-def test_sighup_during_a_move_holds_and_writes_the_stop_record(served_port, config, tmp_path):
+def test_sighup_during_a_move_holds_and_writes_the_stop_record(served_port, config, tmp_path,
+                                                              run_armctl):
+    mover = moving(run_armctl, config, served_port, ("-0.1", "0.15"), tmp_path / "hup.jsonl", 20)
     log = tmp_path / "hup.jsonl"
-    mover = armctl("move", "-0.1", "0.15", "--config", str(config), "--port", served_port,
-                   "--log", str(log))
-    wait_for_cycles(mover, log, 20)
     sent = time.monotonic()
     mover.send_signal(signal.SIGHUP)
     out, err = mover.communicate(timeout=10)
@@ -117,14 +98,12 @@ def test_sighup_during_a_move_holds_and_writes_the_stop_record(served_port, conf
 
 @pytest.mark.skipif(not CONFIG.exists(), reason="needs the example config")
 def test_scan_and_calibrate_during_a_move_are_refused_and_the_move_completes(served_port, config,
-                                                                           tmp_path):
-    log = tmp_path / "move.jsonl"
+                                                                           tmp_path, run_armctl):
     # A long move (around a post, about 8 s): the others start while it runs.
-    mover = armctl("move", "-0.1", "0.15", "--config", str(config), "--port", served_port,
-                   "--log", str(log))
-    wait_for_cycles(mover, log, 10)
+    mover = moving(run_armctl, config, served_port, ("-0.1", "0.15"), tmp_path / "move.jsonl",
+                   10)
     for argv in (("scan",), ("calibrate", "--out", str(tmp_path / "cal.yaml"))):
-        other = armctl(*argv, "--config", str(config), "--port", served_port)
+        other = run_armctl(*argv, "--config", str(config), "--port", served_port)
         out, err = other.communicate(timeout=60)
         assert other.returncode == 1, out + err
         assert "in use by another armctl" in err and err.count("\n") == 1

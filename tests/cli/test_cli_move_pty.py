@@ -5,10 +5,6 @@ the first one moves, and the first one still arrives."""
 from __future__ import annotations
 
 import os
-import re
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -16,40 +12,23 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "xl430_3link.yaml"
-CLI = "import sys; from armctl.cli import main; sys.exit(main(sys.argv[1:]))"
-
-
-def armctl(*argv: str, **kw) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-c", CLI, *argv], cwd=ROOT, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
 
 
 @pytest.mark.skipif(not CONFIG.exists(), reason="needs the documented example config")
-def test_move_over_a_served_pty_and_a_second_instance_is_refused(tmp_path):
-    server = armctl("sim", "serve", "--config", str(CONFIG))
-    try:
-        first = server.stdout.readline()
-        match = re.search(r"(/dev/pts/\d+)", first)
-        assert match, first + server.stderr.read()
-        port = match[1]
-        log = tmp_path / "first.jsonl"
-        mover = armctl("move", "-0.1", "0.15", "--config", str(CONFIG), "--port", port,
-                       "--log", str(log))
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and mover.poll() is None:
-            if log.exists() and log.read_text().count("\n") >= 5:
-                break
-            time.sleep(0.05)
-        second = armctl("move", "0.1", "0.1", "--config", str(CONFIG), "--port", port)
-        out2, err2 = second.communicate(timeout=60)
-        out1, err1 = mover.communicate(timeout=90)
-    finally:
-        server.send_signal(signal.SIGINT)
-        try:
-            server.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.communicate()
+def test_move_over_a_served_pty_and_a_second_instance_is_refused(tmp_path, served_port,
+                                                                 run_armctl):
+    armctl, port = run_armctl, served_port
+    log = tmp_path / "first.jsonl"
+    mover = armctl("move", "-0.1", "0.15", "--config", str(CONFIG), "--port", port,
+                   "--log", str(log))
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and mover.poll() is None:
+        if log.exists() and log.read_text().count("\n") >= 5:
+            break
+        time.sleep(0.05)
+    second = armctl("move", "0.1", "0.1", "--config", str(CONFIG), "--port", port)
+    out2, err2 = second.communicate(timeout=60)
+    out1, err1 = mover.communicate(timeout=90)
     assert second.returncode == 1, out2 + err2 + f"\nfirst: {mover.returncode} " + out1 + err1
     assert "in use by another armctl" in err2
     assert mover.returncode == 0, out1 + err1
