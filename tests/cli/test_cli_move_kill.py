@@ -81,10 +81,12 @@ def test_after_kill_9_the_next_move_on_the_port_runs_at_once(served_port, config
 
 
 @pytest.mark.skipif(not CONFIG.exists(), reason="needs the example config")
-def test_sighup_during_a_move_holds_and_writes_the_stop_record(served_port, config, tmp_path,
-                                                              run_armctl):
-    mover = moving(run_armctl, config, served_port, ("-0.1", "0.15"), tmp_path / "hup.jsonl", 20)
+@pytest.mark.parametrize(("on_exit", "done"), [("hold", "holding"), ("torque_off", "torque off")])
+def test_sighup_during_a_move_applies_on_exit_and_writes_the_stop_record(
+        served_port, config, tmp_path, run_armctl, on_exit, done):
+    config.write_text(config.read_text().replace("on_exit: hold", f"on_exit: {on_exit}"))
     log = tmp_path / "hup.jsonl"
+    mover = moving(run_armctl, config, served_port, ("-0.1", "0.15"), log, 20)
     sent = time.monotonic()
     mover.send_signal(signal.SIGHUP)
     out, err = mover.communicate(timeout=10)
@@ -93,7 +95,7 @@ def test_sighup_during_a_move_holds_and_writes_the_stop_record(served_port, conf
     assert "stopped by SIGHUP" in err and "Traceback" not in err
     last = list(read_log(log))[-1]
     assert last["event"] == "stop" and last["reason"] == "stopped by SIGHUP"
-    assert last["done"] == "holding"
+    assert last["on_exit"] == on_exit and last["done"] == done
 
 
 @pytest.mark.skipif(not CONFIG.exists(), reason="needs the example config")

@@ -183,6 +183,26 @@ def test_hardware_error_stops_and_the_arm_holds(config):
     assert "\n" not in str(err.value)
 
 
+def test_a_fault_ends_the_goal_writes_within_100_ms_and_the_run_within_1_s(config, tmp_path):
+    import time
+
+    log = tmp_path / "fault.jsonl"
+    with pytest.raises(HardwareError), session(no_obstacles(config), "sim", log_path=log) as ctl:
+        ctl.set_tip_target(0.0, 0.2)
+        for _ in range(20):
+            ctl.cycle()
+        t_fault, wall = ctl.clock.now(), time.perf_counter()
+        chain_of(ctl).set_faults(Faults(hardware_errors={2: HW_OVERHEATING}))
+        for _ in range(100):
+            ctl.cycle()
+    wall = time.perf_counter() - wall
+    records = list(read_log(log))
+    last_goal = [r for r in records if "cycle" in r][-1]["t"]  # the cycle's write ends it
+    assert last_goal - t_fault <= 0.1
+    assert records[-1]["event"] == "stop" and "overheating" in records[-1]["reason"]
+    assert records[-1]["t"] - t_fault <= 1.0 and wall <= 1.0
+
+
 @pytest.mark.parametrize("on_exit", ["hold", "torque_off"])
 def test_hardware_error_is_reported_once_and_the_healthy_servos_are_settled(config, on_exit,
                                                                             capsys):
