@@ -1,4 +1,4 @@
-"""Arm configs (DESIGN.md, "The arm config"): YAML -> validated, frozen dataclasses.
+"""Arm configs (docs/reference.md, "Arm configs"): YAML -> validated, frozen dataclasses.
 
 A config names the arm (`arm:`, `obstacles:`, parsed by `armctl.sections`, the same code problem
 files use), one servo per link (`servos:`), the bus (`bus:`), the control loop (`control:`) and
@@ -13,18 +13,16 @@ from __future__ import annotations
 
 import difflib
 import os
-import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from armctl.errors import ConfigError, InputError
 from armctl.kinematics.model import Arm
 from armctl.kinematics.obstacles import Obstacle
 from armctl.kinematics.settings import AVOIDANCE_MODES, METHODS, SolverSettings
+from armctl.loader import load_yaml
 from armctl.sections import check_keys, fail, mapping, number, parse_arm, parse_obstacles
 from armctl.servo_models import ServoModel, known_models, model_by_name
 
@@ -137,48 +135,9 @@ class ArmConfig:
         return replace(self, bus=replace(self.bus, port=port))
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """PyYAML silently keeps the last of two equal keys; a config typo must not vanish that way."""
-
-
-def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False):
-    seen: set[Any] = set()
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(
-                None, None, f"key {key!r} appears twice", key_node.start_mark
-            )
-        seen.add(key)
-    return loader.construct_mapping(node, deep=deep)
-
-
-_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-# PyYAML resolves floats by YAML 1.1, where `1e-6` and `1.0e7` are strings ("expected a number,
-# got '1e-6'" for a value any reader sees as a number); YAML 1.2 floats are numbers here.
-_UniqueKeyLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
-    list("-+0123456789."),
-)
-
-
 def read_yaml(path: Path) -> Any:
-    """YAML from ``path`` with one-line errors (file, line, problem)."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file; pass an existing arm config with --config") \
-            from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
-    try:
-        return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        problem = getattr(exc, "problem", None) or "syntax error"
-        line = f"line {mark.line + 1}: " if mark is not None else ""
-        raise ConfigError(f"{path}: not valid YAML ({line}{problem})") from None
+    """YAML from ``path`` through the one loader (size, encoding, YAML 1.2, duplicate keys)."""
+    return load_yaml(path, what="arm config")
 
 
 def load_config(path: str | os.PathLike[str], *, require_calibration: bool | None = None

@@ -1,4 +1,4 @@
-"""Problem files (DESIGN.md, `armctl solve`) and COMP 477 A2 scenes, read into `Problem`s.
+"""Problem files (docs/reference.md, `armctl solve`) and COMP 477 A2 scenes, read into `Problem`s.
 
 A problem file is YAML or JSON: one problem, or a list under `problems:`. An A2 scene (the course
 framework's saved JSON of `joints`, `links` and `obstacles`, in screen pixels with y down) becomes
@@ -8,13 +8,10 @@ file and key, raised before any solving starts.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
-
-import yaml
 
 from armctl.errors import ConfigError, InputError
 from armctl.kinematics.model import BASE, Arm, Link
@@ -22,6 +19,7 @@ from armctl.kinematics.obstacles import Circle
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.solve import Problem
 from armctl.kinematics.targets import Target
+from armctl.loader import load_document
 from armctl.sections import check_keys, fail, mapping, number, parse_arm, parse_obstacles, vector
 
 PROBLEM_KEYS = ("name", "arm", "obstacles", "start", "targets", "solver")
@@ -37,24 +35,12 @@ def sub(where: str, key: str) -> str:
 
 
 def read_document(path: str | Path) -> Any:
-    """The file parsed as JSON (`.json`) or YAML (anything else); errors say which file."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{p}: no such file; give the path of a problem file") from None
-    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
-        raise InputError(f"{p}: cannot read it as a text file ({type(exc).__name__})") from None
-    if not text.strip():
-        raise ConfigError(f"{p}: the file is empty; write a problem (see DESIGN.md)")
-    try:
-        if p.suffix.lower() == ".json":
-            return json.loads(text)
-        return yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        kind = "JSON" if p.suffix.lower() == ".json" else "YAML"
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ConfigError(f"{p}: not valid {kind} ({first})") from None
+    """The file parsed as JSON (`.json`) or YAML (anything else), through the one loader."""
+    data = load_document(path, what="problem file")
+    if data is None:
+        raise ConfigError(f"{path}: the file is empty; write a problem (see docs/reference.md, "
+                          "\"Problem files\")")
+    return data
 
 
 def is_a2_scene(data: Any) -> bool:
@@ -98,7 +84,7 @@ def load_problems(
 
 
 def parse_problem(data: Any, where: str, default_name: str) -> Problem:
-    """One problem mapping (DESIGN.md, problem files)."""
+    """One problem mapping (docs/reference.md, "Problem files")."""
     data = mapping(data, where)
     check_keys(data, PROBLEM_KEYS, where)
     if "arm" not in data:

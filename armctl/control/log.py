@@ -42,8 +42,10 @@ class CycleLog:
         self._fsync = fsync
         self._columns: list[str] | None = None
         self._pending: list[dict[str, Any]] = []
+        if not self.path.parent.exists():  # a typo must not create directories
+            raise InputError(f"log {self.path}: the directory {self.path.parent} does not exist; "
+                             "create it first or log elsewhere")
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file: IO[str] | None = open(self.path, "a", encoding="utf-8")
         except OSError as exc:
             raise InputError(
@@ -114,16 +116,11 @@ def _csv_line(values: list[Any]) -> str:
 
 
 def read_log(path: str | os.PathLike[str]) -> Iterator[dict[str, Any]]:
-    """The records of a log, oldest first; a torn last line (a crash mid-write) is skipped."""
-    with open(path, encoding="utf-8") as f:
-        lines = f.readlines()
-    for number, line in enumerate(lines, start=1):
-        try:
-            yield json.loads(line)
-        except json.JSONDecodeError:
-            if number == len(lines):
-                return
-            raise InputError(f"log {path}: line {number} is not JSON") from None
+    """The records of a log (JSON lines, or CSV for a .csv path), oldest first; a torn last
+    line (a crash mid-write) is skipped. Read by `armctl.loader.load_log`."""
+    from armctl.loader import load_log
+
+    yield from load_log(path)
 
 
 def columns(records: Sequence[dict[str, Any]], key: str) -> list[Any]:

@@ -16,17 +16,22 @@ from typing import Any
 from armctl.control.log import read_log
 from armctl.errors import InputError
 
+LOG_SUFFIXES = (".jsonl", ".csv")  # what `CycleLog` writes (--log, control.log)
+
 
 def is_cycle_log(path: str | os.PathLike[str]) -> bool:
-    """True for a JSON-lines file whose first record is a control cycle or a loop event."""
+    """True for a file named like a log (.jsonl, .csv) or whose first line is a cycle or loop
+    event record: such a file is plotted as a log, and its faults are told as a log's."""
+    if Path(path).suffix.lower() in LOG_SUFFIXES:
+        return True
     try:
-        with open(path, encoding="utf-8") as f:
-            first = f.readline()
-    except (OSError, UnicodeDecodeError):
+        with open(path, "rb") as f:
+            first = f.readline(65536).decode("utf-8", errors="replace")
+    except OSError:
         return False
     try:
         record = json.loads(first)
-    except json.JSONDecodeError:
+    except (json.JSONDecodeError, RecursionError):
         return False
     return isinstance(record, dict) and "t" in record and ("cycle" in record or "event" in record)
 

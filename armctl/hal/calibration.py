@@ -247,21 +247,13 @@ def save_calibration(calib: Calibration, path: str | os.PathLike[str]) -> Path:
 def load_calibration(path: str | os.PathLike[str]) -> Calibration:
     """Read and validate a calibration file; every error names the file and key."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
+    from armctl.loader import load_yaml
+
+    if not path.exists():
         raise ConfigError(
             f"{path}: calibration file not found; create it with `armctl calibrate`"
-        ) from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({_yaml_where(exc)})") from None
-    return calibration_from_dict(data, str(path))
-
-
-def _yaml_where(exc: yaml.YAMLError) -> str:
-    mark = getattr(exc, "problem_mark", None)
-    problem = getattr(exc, "problem", None) or "syntax error"
-    return f"line {mark.line + 1}: {problem}" if mark is not None else str(problem)
+        )
+    return calibration_from_dict(load_yaml(path, what="calibration file"), str(path))
 
 
 def calibration_from_dict(data: Any, where: str) -> Calibration:

@@ -189,6 +189,7 @@ LOGS = [
     (["move", "0.1", "0.1", "--log", "{tmp}/adir"], 2, "cannot open for appending"),
     (["home", "--log", "{tmp}/afile/run.jsonl"], 2, "cannot open for appending"),
     (["demo", "--out", "none", "--log", "{tmp}/adir"], 2, "cannot open for appending"),
+    (["move", "0.1", "0.1", "--log", "{tmp}/no/such/dir/x.jsonl"], 2, "does not exist"),
 ]
 
 
@@ -197,6 +198,7 @@ def test_a_log_that_cannot_be_opened_stops_before_torque(capsys, tmp_path, argv,
     where = scratch(tmp_path)
     got, _, err = run(capsys, [a.format(**where) for a in argv])
     assert got == code and text in err and one_line(err), err
+    assert not (tmp_path / "no").exists()  # a mistyped log path creates no directories
 
 
 def test_a_huge_orientation_is_the_angle_it_wraps_to(capsys):

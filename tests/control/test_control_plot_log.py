@@ -33,7 +33,8 @@ def test_other_files_are_not_logs(tmp_path):
     problem = tmp_path / "p.yaml"
     problem.write_text("arm:\n  links: [0.1, 0.1]\n")
     assert not is_cycle_log(problem)
-    assert not is_cycle_log(tmp_path / "missing.jsonl")
+    assert not is_cycle_log(tmp_path / "missing.yaml")
+    assert is_cycle_log(tmp_path / "missing.jsonl")  # by name: its faults are told as a log's
     empty = tmp_path / "e.jsonl"
     empty.write_text('{"t": 0.0, "event": "plan"}\n')
     with pytest.raises(InputError, match="no control cycles"):
