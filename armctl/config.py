@@ -128,6 +128,9 @@ class ArmConfig:
 
     def with_port(self, port: str | None) -> ArmConfig:
         """The same config on another port (``--port``); None keeps the configured one."""
+        if port is not None and not port.strip():
+            raise InputError("--port is empty; give a serial device such as /dev/ttyUSB0, or "
+                             "'sim' for simulated servos")
         if port is None or port == self.bus.port:
             return self
         from dataclasses import replace
@@ -151,6 +154,16 @@ def load_config(path: str | os.PathLike[str], *, require_calibration: bool | Non
     path = Path(path)
     data = read_yaml(path)
     return config_from_dict(data, path, require_calibration=require_calibration)
+
+
+def calibration_note(config: ArmConfig) -> str | None:
+    """What to tell a user whose config names a calibration file that does not exist, on the
+    simulated bus (where the nominal calibration stands in): None when there is nothing to say."""
+    if config.bus.is_sim and config.calibration is not None and not config.calibration.is_file():
+        return (f"{config.where}: calibration file {config.calibration} not found; on the "
+                "simulated bus the nominal calibration is used (zero at each model's zero tick, "
+                "direction +1, range from the link limits)")
+    return None
 
 
 def default_config() -> ArmConfig:

@@ -1,4 +1,6 @@
-"""The `arm:` and `obstacles:` sections shared by problem files and arm configs (DESIGN.md).
+"""The `arm:` and `obstacles:` sections shared by problem files and arm configs.
+
+Their format is documented in docs/reference.md ("The arm section", "Obstacles").
 
 Parsed from plain dicts/lists (already loaded from YAML or JSON) into the kinematics dataclasses.
 Every error is a ConfigError that starts with ``where`` (file and key) and says what to fix.
@@ -14,6 +16,12 @@ from typing import Any
 from armctl.errors import ConfigError, InputError
 from armctl.kinematics.model import BASE, Arm, Link
 from armctl.kinematics.obstacles import Circle, HalfPlane, Obstacle, Segment
+
+# Size limits, checked before anything is allocated: clearance keeps link x link and
+# link x obstacle tables, so a 10,000-link arm would ask for terabytes. The benchmarks use at
+# most 12 links and 4 obstacles; a Dynamixel bus holds at most 253 servos.
+MAX_LINKS = 100
+MAX_OBSTACLES = 100
 
 
 def fail(where: str, message: str) -> ConfigError:
@@ -64,6 +72,9 @@ def parse_arm(data: Any, where: str) -> Arm:
     raw = data.get("links")
     if not isinstance(raw, list) or not raw:
         raise fail(f"{where}.links", "expected a non-empty list of links (lengths or mappings)")
+    if len(raw) > MAX_LINKS:
+        raise fail(f"{where}.links", f"{len(raw)} links; armctl handles at most {MAX_LINKS} "
+                   "(the self-collision tables grow with the square of the links)")
     links: list[Link] = []
     names: dict[str, int] = {}
     for i, item in enumerate(raw):
@@ -105,12 +116,35 @@ def _parent(value: Any, names: Mapping[str, int], raw: list, child: str, where: 
         raise fail(where, f"expected a link name or 'base', got {value!r}")
     if value in names:
         return names[value]
+    if value == child:
+        raise fail(where, f"link {child!r} cannot be its own parent; name an earlier link or "
+                   "'base'")
+    cycle = _cycle(value, child, raw)
+    if cycle:
+        raise fail(where, f"the parents form a loop ({' -> '.join(cycle)}); an arm is a tree: "
+                   "one link hangs from the base and every parent is listed before its children")
     later = [
         item.get("name") for item in raw if isinstance(item, Mapping) and item.get("name") == value
     ]
     if later:
         raise fail(where, f"parent {value!r} is listed after {child!r}; list parents first")
     raise fail(where, f"no link named {value!r} before {child!r}; known: {', '.join(names) or '-'}")
+
+
+def _cycle(parent: str, child: str, raw: list) -> list[str]:
+    """The loop ``child -> parent -> ... -> child`` when following the listed parents by name
+    leads back to ``child`` (an unlisted default parent is the previous link), else []."""
+    parents: dict[str, Any] = {}
+    for i, item in enumerate(raw):
+        if isinstance(item, Mapping) and isinstance(item.get("name"), str):
+            previous = raw[i - 1] if i else None
+            default = previous.get("name") if isinstance(previous, Mapping) else None
+            parents.setdefault(item["name"], item.get("parent", default))
+    chain, at = [child], parent
+    while isinstance(at, str) and at not in chain and len(chain) <= len(raw):
+        chain.append(at)
+        at = parents.get(at)
+    return chain + [child] if at == child else []
 
 
 def parse_obstacles(data: Any, where: str) -> tuple[Obstacle, ...]:
@@ -120,6 +154,9 @@ def parse_obstacles(data: Any, where: str) -> tuple[Obstacle, ...]:
         return ()
     if not isinstance(data, list):
         raise fail(where, "expected a list of obstacles")
+    if len(data) > MAX_OBSTACLES:
+        raise fail(where, f"{len(data)} obstacles; armctl handles at most {MAX_OBSTACLES} "
+                   "(every link is checked against every obstacle, every cycle)")
     out: list[Obstacle] = []
     for i, item in enumerate(data):
         at = f"{where}[{i}]"

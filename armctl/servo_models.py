@@ -192,7 +192,7 @@ def model_by_name(name: str) -> ServoModel:
     close = [names[k] for k in difflib.get_close_matches(key, list(names), n=4, cutoff=0.6)]
     hint = f"; close matches: {', '.join(close)}" if close else ""
     raise ConfigError(
-        f"unknown Dynamixel model {name!r}{hint} (see `known_models()` for the full list)"
+        f"unknown Dynamixel model {name!r}{hint}; known: {', '.join(m.name for m in _all_models())}"
     )
 
 

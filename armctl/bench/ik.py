@@ -39,7 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                              "unreachable)")
     parser.add_argument("--batch", type=int, default=10_000,
                         help="targets in the batch run (default %(default)s)")
-    parser.add_argument("--seed", type=int, default=477)
+    parser.add_argument("--seed", type=int, default=477,
+                        help="seed of the random targets (default %(default)s)")
     parser.set_defaults(func=run)
 
 

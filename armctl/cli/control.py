@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 
-from armctl.config import ArmConfig, default_config, load_config
+from armctl.config import SIM_PORT, ArmConfig, calibration_note, default_config, load_config
 from armctl.errors import InputError
 
 
@@ -34,7 +34,21 @@ def add_arm_options(parser: argparse.ArgumentParser, *, log: bool = True,
 
 
 def arm_config(args: argparse.Namespace) -> ArmConfig:
-    return load_config(args.config) if args.config else default_config()
+    """The config of ``--config`` on ``--port``: its calibration is required only on hardware,
+    and a missing one on the simulated bus gets a note instead."""
+    if not args.config:
+        config = default_config().with_port(args.port)
+        if not config.bus.is_sim:
+            raise InputError(f"--port {args.port}: the packaged arm is a simulated example; for "
+                             "real servos describe your arm in a config (copy "
+                             "config/xl430_3link.yaml), calibrate it and pass --config")
+        return config
+    sim = args.port == SIM_PORT
+    config = load_config(args.config, require_calibration=False if sim else None)
+    note = calibration_note(config.with_port(args.port))
+    if note:
+        print(f"armctl {args.command}: {note}", file=sys.stderr)
+    return config
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -49,7 +63,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_move)
 
     p = sub.add_parser("home", help="move to the configured home pose (control.home)")
-    p.add_argument("--timeout", type=float, default=30.0, metavar="S")
+    p.add_argument("--timeout", type=float, default=30.0, metavar="S",
+                   help="give up after this many seconds (default 30)")
     add_arm_options(p)
     p.set_defaults(func=cmd_home)
 

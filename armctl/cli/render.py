@@ -1,4 +1,5 @@
-"""`armctl render FILE --out scene.png [--path]`: draw each problem of a problem file, solved."""
+"""`armctl render FILE --out x.png [--path]`: draw a problem file's problems, solved, or plot a
+cycle log over time (docs/reference.md describes both formats)."""
 
 from __future__ import annotations
 
@@ -12,12 +13,17 @@ from armctl.problem import load_problems
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
         "render",
-        help="draw a problem file's arm, obstacles, targets and solved path to an image",
-        description="Solve each problem in FILE and draw it: link capsules, obstacles (dashed: "
-                    "the margin), targets, the start pose faint and the result bold. Needs "
-                    "matplotlib (pip install 'armctl[plot]').",
+        help="draw a problem file (solved) or plot a cycle log (--log) to an image",
+        description="Two kinds of FILE. A problem file or A2 scene: each problem is solved and "
+                    "drawn (link capsules, obstacles with their margin dashed, targets, the start "
+                    "pose faint and the result bold, a legend; --path adds the path). A cycle log "
+                    "written by --log or control.log (.jsonl or .csv): joint angles, speeds and "
+                    "accelerations against their limits, the tip error and the clearance against "
+                    "the margin, over time, with the loop's events marked. Needs matplotlib "
+                    "(pip install 'armctl[plot]').",
     )
-    parser.add_argument("file", metavar="FILE", help="problem file (YAML/JSON) or A2 scene JSON")
+    parser.add_argument("file", metavar="FILE",
+                        help="problem file (YAML/JSON), A2 scene JSON, or cycle log (.jsonl/.csv)")
     parser.add_argument("--out", required=True, metavar="IMAGE",
                         help="the image to write (.png, .svg, .pdf)")
     parser.add_argument("--path", action="store_true",

@@ -21,7 +21,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from armctl.errors import InputError
+from armctl.errors import ArmctlError, InputError
 from armctl.hal.arm import JointArm
 from armctl.hal.calibration import Calibration, JointCalibration
 
@@ -136,7 +136,7 @@ def calibrate(arm: JointArm, ask: Callable[[str], str], say: Callable[[str], Non
     joints = []
     for j, z, a, b in zip(arm.calibration.joints, zero, lo, hi, strict=True):
         if (b - a) * j.model.rad_per_tick < MIN_RANGE_RAD:
-            raise InputError(f"joint {j.link!r} (ID {j.id}) moved only {int(b - a)} ticks; "
+            raise ArmctlError(f"joint {j.link!r} (ID {j.id}) moved only {int(b - a)} ticks; "
                              "move every joint through its whole safe range and run again")
         if not a <= z <= b:
             raise InputError(f"joint {j.link!r}: the zero pose (tick {int(z)}) is outside the "

@@ -4,6 +4,7 @@ valid input (a huge orientation) that must mean what it says."""
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import pytest
@@ -102,7 +103,7 @@ PORTS = [
     ("{tmp}/adir", 2, "is a directory, not a serial device"),
     ("{tmp}/afile", 2, "is a file, not a serial device"),
     ("/dev/null", 2, "not a serial port"),
-    ("", 2, "name a serial device"),
+    ("", 2, "--port is empty; give a serial device"),
     ("/dev/nonexistent-armctl", 1, "no such device"),  # maybe an unplugged adapter: runtime
 ]
 
@@ -114,6 +115,7 @@ def test_a_port_that_is_no_serial_device_is_one_line(capsys, tmp_path, command, 
     argv = [*command, "--config", CALIBRATED, "--port", port.format(**scratch(tmp_path))]
     got, out, err = run(capsys, argv)
     assert got == code and text in err and one_line(err), err
+    assert "calibrate --config" not in err  # no advice to calibrate the packaged arm
 
 
 CONFIGS = {
@@ -152,7 +154,7 @@ BENCH = [
     (["bench", "avoid", "--scale", "0"], 2, "--scale must be a finite number > 0"),
     (["bench", "control", "--seconds", "nan"], 2, "--seconds finite and > 0"),
     (["bench", "control", "--cycles", "0"], 2, "--cycles must be >= 10"),
-    (["bench", "bus", "--servos", "0"], 2, "--servos between 1 and 30"),
+    (["bench", "bus", "--servos", "0"], 2, "--servos 0: the benchmark's buses hold 1..30"),
     (["bench", "bus", "--cycles", "-5"], 2, "--cycles must be >= 1"),
 ]
 
@@ -210,3 +212,95 @@ def test_a_huge_orientation_is_the_angle_it_wraps_to(capsys):
                                     "--timeout", "1"])
         outs.append((code, out.splitlines()[0].rsplit(",", 1)[0]))  # without the time
     assert outs[0] == outs[1]
+
+
+ISSUE_11 = [
+    (["move", "-inf", "0"], 2, "x must be a finite number, got -inf"),
+    (["move", "0.1", "-nan"], 2, "y must be a finite number, got nan"),
+    (["move", "0.1", "0.1", "--port", ""], 2, "--port is empty"),
+    (["home", "--port", " "], 2, "--port is empty"),
+    (["move", "0.1", "0.1", "--port", "/dev/ttyUSB7"], 2,
+     "the packaged arm is a simulated example"),
+    (["sim", "serve", "--servos", "1:NOPE"], 2, "known: "),
+    (["bench", "bus", "--servos", "0"], 2, "--servos 0: "),
+    (["bench", "bus", "--cycles", "0"], 2, "--cycles must be >= 1, got 0"),
+]
+
+
+@pytest.mark.parametrize(("argv", "code", "text"), ISSUE_11, ids=ids(ISSUE_11))
+def test_messages_say_what_was_wrong(capsys, argv, code, text):
+    got, _, err = run(capsys, argv)
+    assert got == code and text in err and one_line(err), err
+    assert "known_models()" not in err and "required: y" not in err
+
+
+@pytest.mark.parametrize(("links", "text"), [
+    ("[{name: a, length: 0.1, parent: a}]", "link 'a' cannot be its own parent"),
+    ("[{name: a, length: 0.1, parent: b}, {name: b, length: 0.1, parent: a}]",
+     "the parents form a loop (a -> b -> a)"),
+    ("[{name: a, length: 0.1}, {name: b, length: 0.1, parent: c},"
+     " {name: c, length: 0.1, parent: a}]",
+     "parent 'c' is listed after 'b'; list parents first"),
+])
+def test_a_bad_parent_says_which_kind(capsys, tmp_path, links, text):
+    path = tmp_path / "p.yaml"
+    path.write_text(f"arm: {{links: {links}}}\ntargets: [{{position: [0.1, 0.1]}}]\n")
+    got, _, err = run(capsys, ["solve", str(path)])
+    assert got == 2 and text in err and one_line(err), err
+
+
+def test_a_huge_arm_is_refused_before_anything_is_allocated(capsys, tmp_path):
+    path = tmp_path / "big.yaml"
+    path.write_text("arm: {links: [" + ", ".join(["0.01"] * 10_000) + "]}\n"
+                    "obstacles: [{center: [0.5, 0.5], radius: 0.1}]\n"
+                    "targets: [{position: [1, 1]}]\n")
+    got, _, err = run(capsys, ["solve", str(path)])
+    assert got == 2 and "10000 links; armctl handles at most 100" in err and one_line(err), err
+
+
+def test_calibrate_with_no_movement_is_a_runtime_outcome(capsys, monkeypatch, tmp_path):
+    import io
+
+    monkeypatch.setattr("sys.stdin", io.StringIO("\n\ny\ny\ny\n"))
+    got, _, err = run(capsys, ["calibrate", "--port", "sim", "--out", str(tmp_path / "c.yaml")])
+    assert got == 1 and "moved only 0 ticks" in err, err
+
+
+def test_a_missing_calibration_on_sim_gets_a_note(capsys, tmp_path):
+    text = Path(CALIBRATED).read_text().replace("../calib/xl430_3link.yaml",
+                                                str(tmp_path / "nope.yaml"))
+    config = tmp_path / "arm.yaml"
+    config.write_text(text)
+    got, out, err = run(capsys, ["move", "0.05", "0.15", "--config", str(config), "--port", "sim"])
+    assert got == 0, err
+    assert "nope.yaml not found; on the simulated bus the nominal calibration is used" in err
+
+
+def test_version_and_help_explain_every_command(capsys):
+    import armctl
+    from armctl.cli import build_parser
+
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"armctl {armctl.__version__}"
+
+    def commands(parser, path=()):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, child in action.choices.items():
+                    yield (*path, name), child
+                    yield from commands(child, (*path, name))
+
+    found = dict(commands(build_parser()))
+    assert {("move",), ("teleop",), ("sim", "serve"), ("bench", "ik")} <= set(found)
+    for path, parser in found.items():
+        text = parser.format_help()
+        assert parser.description, path
+        assert "examples:\n  armctl " + " ".join(path) in text, path
+        for action in parser._actions:
+            if not isinstance(action, argparse._SubParsersAction):
+                assert action.help, (path, action.dest)  # every flag says what it does
+    teleop = found[("teleop",)].format_help()
+    assert all(key in teleop for key in ("arrows", "space holds", "q quits", "t toggles torque"))
+    assert "plot" in found[("render",)].format_help()

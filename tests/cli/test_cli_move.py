@@ -118,6 +118,7 @@ def test_second_instance_on_the_same_port_is_refused(capsys, tmp_path):
     device = tmp_path / "ttyUSB9"
     device.touch()
     with PortLock(str(device)):  # the first controller on that port
-        code, _, err = run(capsys, "move", "0.1", "0.1", "--port", str(device))
+        code, _, err = run(capsys, "move", "0.1", "0.1", "--port", str(device), "--config",
+                           str(Path(__file__).parents[2] / "config" / "xl430_3link.yaml"))
     assert code == 1
     assert "in use by another armctl" in err and err.count("\n") == 1

@@ -121,7 +121,7 @@ def test_calibrate_that_never_moved_the_joints_fails_without_writing(tmp_path: P
     monkeypatch.setattr("sys.stdin", io.StringIO("\n\ny\ny\ny\n"))
     out = tmp_path / "c.yaml"
     code = main(["calibrate", "--port", "sim", "--out", str(out)])
-    assert code == 2
+    assert code == 1  # what the arm did, not bad input
     assert "moved only 0 ticks" in capsys.readouterr().err
     assert not out.exists()
 
