@@ -28,6 +28,7 @@ ARM_COLOR = "#1f4e79"
 GHOST_COLOR = "#7f9fbf"
 PATH_COLOR = "#f39c12"
 TARGET_COLOR = "#2e8b57"
+MISSED_COLOR = "#d62728"
 
 
 def require_matplotlib() -> Any:
@@ -146,14 +147,58 @@ def draw_arm(ax: Any, arm: Arm, q: np.ndarray, *, color: str = ARM_COLOR, alpha:
     ax.plot([arm.base[0]], [arm.base[1]], "s", color="black", ms=7, zorder=zorder + 1)
 
 
-def draw_targets(ax: Any, arm: Arm, start: np.ndarray, targets: Sequence[Target]) -> None:
-    """Targets as crosses; a hold (locked tip) as a square where that tip starts."""
+def draw_targets(ax: Any, arm: Arm, start: np.ndarray, targets: Sequence[Target],
+                 reached: Sequence[bool] | None = None) -> None:
+    """Targets as crosses; a hold (locked tip) as a square where that tip starts. With
+    `reached` (one flag per target), a target that was not reached is a red ringed cross, so a
+    missed waypoint never looks like a reached one."""
     tips = forward(arm, np.asarray(start, dtype=float)).tips
-    for t in targets:
+    for i, t in enumerate(targets):
+        missed = reached is not None and not reached[i]
+        color = MISSED_COLOR if missed else TARGET_COLOR
         if t.position is None:
-            ax.plot(*tips[t.link], "s", mfc="none", mec=TARGET_COLOR, ms=10, mew=2, zorder=5)
+            ax.plot(*tips[t.link], "s", mfc="none", mec=color, ms=10, mew=2, zorder=5)
         else:
-            ax.plot(*t.position, "x", color=TARGET_COLOR, ms=10, mew=2.5, zorder=5)
+            ax.plot(*t.position, "x", color=color, ms=10, mew=2.5, zorder=5)
+            if missed:
+                ax.plot(*t.position, "o", mfc="none", mec=color, ms=14, mew=1.5, zorder=5)
+
+
+def legend_handles(*, obstacles: Sequence[Obstacle] = (), margin: float | None = None,
+                   targets: Sequence[Target] = (), reached: Sequence[bool] | None = None,
+                   start: bool = False, path: bool = False,
+                   result_label: str = "result") -> list[Any]:
+    """Legend entries for what `draw_scene` drew, only for what is in the picture."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles: list[Any] = [Line2D([], [], color=ARM_COLOR, lw=2, marker="o", ms=4,
+                                 label=result_label)]
+    if start:
+        handles.append(Line2D([], [], color=GHOST_COLOR, lw=2, alpha=0.6,
+                              label="start pose" + ("; faint: along the path" if path else "")))
+    if path:
+        handles.append(Line2D([], [], color=PATH_COLOR, lw=1.5, label="tip path"))
+    if obstacles:
+        handles.append(Patch(color=OBSTACLE_COLOR, alpha=0.8, label="obstacle"))
+        if margin and any(isinstance(ob, Circle) for ob in obstacles):
+            handles.append(Line2D([], [], color=OBSTACLE_COLOR, ls="--", lw=0.8,
+                                  label=f"margin {margin * 1e3:g} mm"))
+        if any(ob.velocity != (0.0, 0.0) for ob in obstacles):
+            handles.append(Line2D([], [], color=OBSTACLE_COLOR, marker=r"$\rightarrow$",
+                                  ls="none", ms=12, label="obstacle velocity (1 s)"))
+    flags = list(reached) if reached is not None else [True] * len(targets)
+    moving = [f for t, f in zip(targets, flags, strict=True) if t.position is not None]
+    if any(moving):
+        handles.append(Line2D([], [], color=TARGET_COLOR, marker="x", ls="none", mew=2.5,
+                              ms=8, label="target" if reached is None else "target, reached"))
+    if not all(moving):
+        handles.append(Line2D([], [], color=MISSED_COLOR, marker="x", ls="none", mew=2.5,
+                              ms=8, label="target, not reached"))
+    if any(t.position is None for t in targets):
+        handles.append(Line2D([], [], color=TARGET_COLOR, marker="s", mfc="none", ls="none",
+                              mew=2, ms=8, label="held tip"))
+    return handles
 
 
 def draw_path(ax: Any, arm: Arm, path: np.ndarray, links: Sequence[int], ghosts: int = 6,
@@ -174,13 +219,29 @@ def draw_path(ax: Any, arm: Arm, path: np.ndarray, links: Sequence[int], ghosts:
                      zorder=2)
 
 
-def scene_view(arm: Arm, targets: Sequence[Target] = ()) -> tuple[float, float, float, float]:
-    """A square around the base out to the arm's reach, grown to show every target."""
+def scene_view(arm: Arm, targets: Sequence[Target] = (), obstacles: Sequence[Obstacle] = (),
+               margin: float | None = None) -> tuple[float, float, float, float]:
+    """A square around the base out to the arm's reach, grown to show every target and every
+    circle and segment whole (with its margin, and where its velocity arrow ends), but never
+    past a few reaches: an obstacle far away is not worth shrinking the arm to a dot."""
     bx, by = arm.base
-    r = arm.reach
+    reach = arm.reach
+    r = reach
     for t in targets:
         if t.position is not None:
             r = max(r, abs(t.position[0] - bx), abs(t.position[1] - by))
+    pad = margin or 0.0
+    for ob in obstacles:
+        if isinstance(ob, Circle):
+            points, size = [ob.center], ob.radius + pad
+        elif isinstance(ob, Segment):
+            points, size = [ob.start, ob.end], ob.radius + pad
+        else:
+            continue
+        tip = _anchor(ob)
+        points = [*points, (tip[0] + ob.velocity[0], tip[1] + ob.velocity[1])]
+        for x, y in points:
+            r = max(r, min(abs(x - bx) + size, 3 * reach), min(abs(y - by) + size, 3 * reach))
     r *= 1.15
     return (bx - r, bx + r, by - r, by + r)
 
@@ -188,10 +249,10 @@ def scene_view(arm: Arm, targets: Sequence[Target] = ()) -> tuple[float, float, 
 def draw_scene(ax: Any, arm: Arm, q: np.ndarray, obstacles: Sequence[Obstacle] = (),
                targets: Sequence[Target] = (), path: np.ndarray | None = None, *,
                start: np.ndarray | None = None, margin: float | None = None,
-               title: str | None = None) -> None:
+               title: str | None = None, reached: Sequence[bool] | None = None) -> None:
     """Everything in one Axes: obstacles (and their margin), the path, the arm at `q` (and,
-    faint, at `start`), the targets."""
-    view = scene_view(arm, targets)
+    faint, at `start`), the targets (`reached`: one flag each, see `draw_targets`)."""
+    view = scene_view(arm, targets, obstacles, margin)
     draw_obstacles(ax, obstacles, view, margin)
     start = np.asarray(q if start is None else start, dtype=float)
     if path is not None and len(path) > 1:
@@ -200,7 +261,7 @@ def draw_scene(ax: Any, arm: Arm, q: np.ndarray, obstacles: Sequence[Obstacle] =
     if start is not q and not np.allclose(start, q):
         draw_arm(ax, arm, start, color=GHOST_COLOR, alpha=0.6, zorder=2)
     draw_arm(ax, arm, q)
-    draw_targets(ax, arm, start, targets)
+    draw_targets(ax, arm, start, targets, reached)
     ax.set_xlim(view[0], view[1])
     ax.set_ylim(view[2], view[3])
     ax.set_aspect("equal")
@@ -220,15 +281,47 @@ def render_problems(problems: Sequence[Problem], out: str | Path, *, show_path: 
     results = [solve(p, path=True) for p in problems]
     cols = min(columns, len(problems))
     rows = math.ceil(len(problems) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.6 * rows), squeeze=False)
     for ax in axes.flat[len(problems):]:
         ax.set_visible(False)
     for ax, p, r in zip(axes.flat, problems, results, strict=False):
-        clear = "-" if r.min_clearance is None else f"{r.min_clearance * 1e3:.1f} mm"
-        title = f"{p.name}: {r.status}, error {r.error * 1e3:.1f} mm, clearance {clear}"
+        reached = targets_reached(p, r)
+        margin = p.solver.margin if p.obstacles and p.solver.margin else None
         draw_scene(ax, p.arm, r.q, p.obstacles, p.targets, r.path if show_path else None,
-                   start=np.asarray(p.start, dtype=float), margin=p.solver.margin or None,
-                   title=title)
+                   start=np.asarray(p.start, dtype=float), margin=margin,
+                   title=scene_title(p, r), reached=reached)
+        moved = not np.allclose(np.asarray(p.start, dtype=float), r.q)
+        ax.legend(handles=legend_handles(obstacles=p.obstacles, margin=margin,
+                                         targets=p.targets, reached=reached, start=moved,
+                                         path=show_path and r.path is not None
+                                         and len(r.path) > 1),
+                  loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, fontsize=7,
+                  frameon=False)
     fig.tight_layout()
-    save_figure(fig, out, dpi=110)
+    save_figure(fig, out, dpi=110, bbox_inches="tight")
     return results
+
+
+def scene_title(problem: Problem, result: Result) -> str:
+    """Two short lines (a long one is clipped on a single panel): the name, then the outcome;
+    the clearance only where there are obstacles to keep clear of."""
+    outcome = f"{result.status}, error {result.error * 1e3:.2f} mm"
+    if result.min_clearance is not None:
+        outcome += f", clearance {result.min_clearance * 1e3:.1f} mm"
+    return f"{problem.name}\n{outcome}"
+
+
+def targets_reached(problem: Problem, result: Result) -> list[bool]:
+    """Per target, whether the result's pose meets it within the solver's tolerance."""
+    pose = forward(problem.arm, np.asarray(result.q, dtype=float))
+    start = forward(problem.arm, np.asarray(problem.start, dtype=float))
+    tol = problem.solver.tolerance * (1 + 1e-9)
+    flags = []
+    for t in problem.targets:
+        goal = start.tips[t.link] if t.position is None else np.asarray(t.position)
+        ok = float(np.hypot(*(pose.tips[t.link] - goal))) <= tol
+        if t.orientation is not None:
+            diff = math.remainder(float(pose.angles[t.link]) - t.orientation, 2 * math.pi)
+            ok = ok and abs(diff) <= tol
+        flags.append(ok)
+    return flags

@@ -1,6 +1,6 @@
 """Servo model facts, parsed from the control tables that dynamixel-sdk ships.
 
-Why: DESIGN.md says nothing the SDK already knows is retyped by hand. The SDK's
+Why: nothing the SDK already knows is retyped by hand (docs/architecture.md). The SDK's
 ``dynamixel_easy_sdk/control_table/dynamixel.model`` maps model numbers to files; each
 ``<model>.model`` file carries a ``[type info]`` section (tick of the zero / min / max position and
 the radian range), a ``[unit info]`` section (velocity scale) and a ``[control table]`` section

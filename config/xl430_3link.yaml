@@ -7,14 +7,14 @@
 
 name: xl430_3link            # used in messages and as the calibration's arm name
 
-arm:                         # the same section problem files use (see DESIGN.md)
+arm:                         # the same section problem files use (docs/reference.md)
   base: [0.0, 0.0]           # where the first joint sits
   links:                     # parents before children; joint i rotates link i
     - {name: upper, length: 0.10, limits: [-2.6, 2.6], radius: 0.008}   # radius: half thickness
     - {name: fore,  length: 0.10, limits: [-2.6, 2.6], radius: 0.008}
     - {name: hand,  length: 0.06, limits: [-2.6, 2.6], radius: 0.006}
 
-obstacles:                   # circles, half-planes and thick segments (DESIGN.md)
+obstacles:                   # circles, half-planes and thick segments (docs/reference.md)
   - {center: [0.16, 0.06], radius: 0.025}          # a post in front of the arm
   - {center: [-0.12, 0.10], radius: 0.02}          # a post behind it, on the left
   - {point: [0.0, -0.12], normal: [0.0, 1.0]}      # the desk edge: keep above y = -0.12

@@ -1,4 +1,4 @@
-"""Problem files and A2 scenes into Problems: the DESIGN.md format and what is rejected."""
+"""Problem files and A2 scenes into Problems: the docs/reference.md format and what is rejected."""
 
 from __future__ import annotations
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-import textwrap
 from collections.abc import Sequence
 from typing import NoReturn
 
@@ -107,6 +106,8 @@ HELP: dict[str, tuple[str, str]] = {
 
 def _document(parser: argparse.ArgumentParser, path: str = "") -> None:
     """Give every subcommand in HELP its description and examples (raw text, kept as written)."""
+    import textwrap
+
     for action in parser._actions:
         if not isinstance(action, argparse._SubParsersAction):
             continue

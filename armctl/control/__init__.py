@@ -1,7 +1,7 @@
 """Driving the arm: the fixed-rate loop, its safety policy, the cycle log, teleop and the demo.
 
-Kinematics and the HAL meet here and nowhere else (DESIGN.md, layers). The usual entry point is
-`session(config, port)`, which yields a running `Controller`.
+Kinematics and the HAL meet here and nowhere else (docs/architecture.md, layers). The usual
+entry point is `session(config, port)`, which yields a running `Controller`.
 """
 
 from __future__ import annotations

@@ -82,7 +82,8 @@ def format_waypoint(k: int, total: int, w: Waypoint) -> str:
 def save_picture(arm: Arm, obstacles: Sequence[Obstacle], q: np.ndarray,
                  points: Sequence[tuple[float, float]], path: Sequence[np.ndarray],
                  out: str, margin: float | None = None,
-                 end_label: str = "final pose") -> str | None:
+                 end_label: str = "final pose",
+                 reached: Sequence[bool] | None = None) -> str | None:
     """The scene with the tip's path (its start marked), the numbered waypoints and the arm
     bold where it ended, with a legend saying which is which; returns why not when matplotlib
     is missing."""
@@ -99,7 +100,7 @@ def save_picture(arm: Arm, obstacles: Sequence[Obstacle], q: np.ndarray,
     step = max(1, len(path) // 400)
     joint_path = np.asarray(path[::step] + [q]) if path else None
     draw_scene(ax, arm, q, obstacles, targets, path=joint_path, margin=margin,
-               title="armctl demo: the tour on simulated servos")
+               title="armctl demo: the tour on simulated servos", reached=reached)
     for k, p in enumerate(points, start=1):
         ax.annotate(str(k), p, textcoords="offset points", xytext=(4, 4), fontsize=7)
     from matplotlib.lines import Line2D
@@ -108,8 +109,14 @@ def save_picture(arm: Arm, obstacles: Sequence[Obstacle], q: np.ndarray,
 
     handles = [Line2D([], [], color=PATH_COLOR, lw=1.5, label="tip path"),
                Line2D([], [], color=TARGET_COLOR, marker="x", ls="none", mew=2.5,
-                      label="waypoints, in order"),
+                      label="waypoints, in order" if reached is None or all(reached)
+                      else "waypoints reached, in order"),
                Line2D([], [], color=ARM_COLOR, lw=2, marker="o", ms=4, label=end_label)]
+    if reached is not None and not all(reached):
+        from armctl.render import MISSED_COLOR
+
+        handles.append(Line2D([], [], color=MISSED_COLOR, marker="x", ls="none", mew=2.5,
+                              label="waypoint NOT reached"))
     if path:
         start = forward(arm, np.asarray(path[0], dtype=float)).tips[-1]
         ax.plot(*start, "o", mfc="white", mec=PATH_COLOR, mew=2, ms=8, zorder=6)
@@ -156,6 +163,7 @@ def run_demo(config: ArmConfig, port: str | None = None, *, out: str | None = "d
           f"(worst {stats.worst_cycle_s * 1e3:.1f} ms)")
     if out:
         why = save_picture(config.arm, config.obstacles, q_end, points, path, out, c.margin,
-                           end_label="final pose: back home")
+                           end_label="final pose: back home",
+                           reached=[w.result.reached for w in waypoints])
         print(why or f"picture of the path: {out}", file=sys.stderr if why else sys.stdout)
     return 0 if reached == len(waypoints) else 1

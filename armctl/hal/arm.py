@@ -69,7 +69,7 @@ class MotionSetup(Protocol):
 class ArmSetup(Protocol):
     """All the HAL reads of an arm config (`armctl.config.ArmConfig` is one): servos, bus
     settings, motion limits and exit state, the calibration file, the joint ranges a nominal
-    calibration needs. No kinematic model: the HAL knows nothing of IK (DESIGN.md)."""
+    calibration needs. No kinematic model: the HAL knows nothing of IK (docs/architecture.md)."""
 
     name: str
     servos: Sequence[ServoSetup]

@@ -1,6 +1,6 @@
 """Port factory: a device path -> the SDK's serial PortHandler; "sim" -> simulated servos.
 
-Why: DESIGN.md keeps one bus implementation; only the port differs. Like python-can's
+Why: one bus implementation (docs/architecture.md); only the port differs. Like python-can's
 'virtual' interface, the simulated backend is chosen by name and is a first-class port (a
 dynamixel_sdk PortHandler subclass from `armctl.sim`), imported lazily so this is the one place
 the HAL knows the simulator exists.

@@ -1,4 +1,4 @@
-"""The planar arm as a tree of links (DESIGN.md, conventions).
+"""The planar arm as a tree of links (docs/architecture.md, conventions).
 
 A link's angle is relative to its parent link (a root link's to +x); joint i rotates link i, and
 link i starts at the tip of its parent (a root link at the base). Links are stored parents first,

@@ -1,4 +1,4 @@
-"""Obstacle shapes in the plane (DESIGN.md, problem files): circles, half-planes, thick segments.
+"""Obstacle shapes in the plane (docs/reference.md): circles, half-planes, thick segments.
 
 Every obstacle may move at a constant velocity (m/s); `moved` gives it after `dt` seconds.
 Distances to links live in `clearance`.

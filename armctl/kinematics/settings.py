@@ -1,4 +1,4 @@
-"""Solver settings shared by IK, obstacle avoidance and the control loop (DESIGN.md `solver:`).
+"""Solver settings shared by IK, obstacle avoidance and the control loop (docs/reference.md).
 
 One frozen dataclass so a problem file, the controller and the benchmark all pass the same thing.
 Lengths are metres, angles radians.

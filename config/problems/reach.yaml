@@ -1,4 +1,4 @@
-# Three problems on the DESIGN.md example arm: a reachable target, one beyond reach (the arm
+# Three problems on the docs/reference.md example arm: a reachable target, one beyond reach (the arm
 # ends stretched toward it and reports the distance left), and a hold target.
 problems:
   - name: reach-hand

@@ -336,7 +336,7 @@ def test_profile_is_rounded_up_and_kept_inside_the_registers(arm: JointArm, spee
 
 
 def test_the_hal_and_the_simulator_import_no_kinematics_and_no_config() -> None:
-    """DESIGN.md layering: the HAL knows nothing of IK, the simulator nothing of either."""
+    """docs/architecture.md: the HAL knows nothing of IK, the simulator nothing of either."""
     code = ("import sys, armctl.hal.arm, armctl.hal.calibrate, armctl.sim.chain; "
             "print(sorted(m for m in sys.modules if m.startswith(('armctl.kinematics', "
             "'armctl.config', 'armctl.control'))))")

@@ -85,7 +85,7 @@ def test_rebooting_servo_is_deaf_for_its_boot_time() -> None:
 
 
 def test_sim_imports_no_other_layer() -> None:
-    """DESIGN.md: the simulator knows nothing of kinematics, the HAL or the controller."""
+    """docs/architecture.md: the simulator knows nothing of kinematics, the HAL or the loop."""
     root = Path(__file__).resolve().parents[2] / "armctl"
     files = [*sorted((root / "sim").glob("*.py")), root / "servo_models.py"]
     forbidden = ("armctl.kinematics", "armctl.hal", "armctl.control")

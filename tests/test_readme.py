@@ -1,0 +1,167 @@
+"""The README and docs/*.md, run as written: every ```sh and ```python block, so the text cannot
+drift from the code again.
+
+How a block is run:
+- ```sh / ```bash: each command line in turn (bash, `set -o pipefail`), in a scratch directory
+  holding copies of `config/` and `calib/` and an empty `docs/` (so nothing in the checkout is
+  overwritten), with the venv's `armctl` first on PATH. A command must exit 0, unless its
+  comment says `(exit N` — e.g. `armctl solve p.yaml   # ... (exit 1: one is out of reach)`.
+- ```python: the whole block as one script in the same directory; it must exit 0.
+- The blocks of one file share the directory, in order, so a later block may use an earlier
+  one's output (`--log run.jsonl`, then `render run.jsonl`).
+- An HTML comment on the line just before the fence steers it: `<!-- test: skip (why) -->`,
+  `<!-- test: slow -->` (kept out of `make test`), `<!-- test: expect "text" -->` (the output
+  must contain the text; repeatable).
+- Lines that need hardware, root or a person are not run, and say so in the skip reason:
+  serial devices (/dev/tty*, COM*), sudo, pip install, make, and the interactive commands
+  (teleop, calibrate, sim serve).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+FENCE = re.compile(r"^```([\w-]*)\s*$")
+MARKER = re.compile(r"^<!--\s*test:\s*(.*?)\s*-->\s*$")
+EXIT = re.compile(r"#.*\(exit (\d+)\b")
+NOT_HERE = re.compile(r"/dev/tty|\bCOM\d|^\s*sudo\b|\bpip install\b|^\s*make\b|"
+                      r"armctl (teleop|calibrate|sim serve)\b")
+LANGS = {"sh": "sh", "bash": "sh", "shell": "sh", "python": "python", "py": "python"}
+TIMEOUT_S = 300
+
+
+@dataclass(frozen=True)
+class Block:
+    file: Path
+    line: int  # of the opening fence, 1-based
+    lang: str  # "sh" or "python"
+    text: str
+    directives: tuple[str, ...]
+
+    @property
+    def id(self) -> str:
+        return f"{self.file.relative_to(ROOT)}:{self.line}"
+
+
+def blocks(path: Path) -> list[Block]:
+    """The runnable fenced blocks of a Markdown file, with the directives just before each."""
+    out: list[Block] = []
+    lines = path.read_text(encoding="utf-8").splitlines()
+    i = 0
+    while i < len(lines):
+        m = FENCE.match(lines[i])
+        if not m:
+            i += 1
+            continue
+        start, lang = i, m.group(1).lower()
+        j = i + 1
+        while j < len(lines) and not lines[j].startswith("```"):
+            j += 1
+        directives: list[str] = []
+        k = start - 1
+        while k >= 0 and MARKER.match(lines[k]):
+            directives.insert(0, MARKER.match(lines[k]).group(1))
+            k -= 1
+        if lang in LANGS:
+            out.append(Block(path, start + 1, LANGS[lang], "\n".join(lines[start + 1:j]),
+                             tuple(directives)))
+        i = j + 1
+    return out
+
+
+ALL = [b for doc in DOCS for b in blocks(doc)]
+
+
+def _param(block: Block):
+    marks = []
+    if any(d == "slow" for d in block.directives) or "armctl bench" in block.text:
+        marks.append(pytest.mark.slow)
+    return pytest.param(block, id=block.id, marks=marks)
+
+
+@pytest.fixture(scope="module")
+def workdirs(tmp_path_factory) -> dict[Path, Path]:
+    return {}
+
+
+def _workdir(workdirs: dict[Path, Path], tmp_path_factory, doc: Path) -> Path:
+    if doc not in workdirs:
+        where = tmp_path_factory.mktemp(doc.stem)
+        for name in ("config", "calib"):
+            shutil.copytree(ROOT / name, where / name)
+        (where / "docs").mkdir()
+        workdirs[doc] = where
+    return workdirs[doc]
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    env.setdefault("MPLBACKEND", "Agg")
+    return env
+
+
+def commands(text: str) -> list[tuple[str, int]]:
+    """(command, expected exit code) per line; comment-only and blank lines dropped."""
+    out = []
+    for line in text.splitlines():
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        m = EXIT.search(line)
+        out.append((line, int(m.group(1)) if m else 0))
+    return out
+
+
+def expectations(block: Block) -> list[str]:
+    return [m.group(1) for d in block.directives for m in re.finditer(r'expect "([^"]*)"', d)]
+
+
+def test_the_docs_have_runnable_examples():
+    """The harness finds the blocks (a renamed fence would otherwise test nothing)."""
+    assert len(ALL) >= 10 and {b.lang for b in ALL} == {"sh", "python"}
+    assert {b.file.name for b in ALL} >= {"README.md", "hardware.md"}
+
+
+@pytest.mark.parametrize("block", [_param(b) for b in ALL])
+def test_example_runs_as_written(block: Block, workdirs, tmp_path_factory):
+    for d in block.directives:
+        if d.startswith("skip"):
+            pytest.skip(d)
+    if block.lang == "python" and "matplotlib" in block.text:
+        pytest.importorskip("matplotlib")
+    cwd = _workdir(workdirs, tmp_path_factory, block.file)
+    if block.lang == "python":
+        script = cwd / f"block_{block.line}.py"
+        script.write_text(block.text + "\n", encoding="utf-8")
+        runs = [([sys.executable, str(script)], 0, f"python block at line {block.line}")]
+    else:
+        runs = []
+        skipped = []
+        for line, code in commands(block.text):
+            if NOT_HERE.search(line):
+                skipped.append(line.split("#")[0].strip())
+                continue
+            runs.append((["bash", "-c", f"set -o pipefail; {line}"], code, line))
+        if not runs:
+            pytest.skip(f"needs hardware, root or a person: {'; '.join(skipped)}")
+    output = ""
+    for argv, code, shown in runs:
+        proc = subprocess.run(argv, cwd=cwd, env=_env(), capture_output=True, text=True,
+                              timeout=TIMEOUT_S, stdin=subprocess.DEVNULL)
+        output += proc.stdout + proc.stderr
+        assert proc.returncode == code, (
+            f"{block.id}: `{shown}` exited {proc.returncode}, the text says {code}\n"
+            f"{proc.stdout}{proc.stderr}")
+        assert "Traceback" not in proc.stderr, f"{block.id}: `{shown}`\n{proc.stderr}"
+    for text in expectations(block):
+        assert text in output, f"{block.id}: the text claims {text!r}; the output was\n{output}"
