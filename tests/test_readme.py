@@ -6,6 +6,9 @@ How a block is run:
   holding copies of `config/` and `calib/` and an empty `docs/` (so nothing in the checkout is
   overwritten), with the venv's `armctl` first on PATH. A command must exit 0, unless its
   comment says `(exit N` — e.g. `armctl solve p.yaml   # ... (exit 1: one is out of reach)`.
+  A plain `armctl ...` line (no pipes, redirections or variables) runs in this process through
+  `armctl.cli.main`, which is what the `armctl` script calls: the compiled kernels stay warm
+  and the examples take seconds, not minutes; anything else runs in bash.
 - ```python: the whole block as one script in the same directory; it must exit 0.
 - The blocks of one file share the directory, in order, so a later block may use an earlier
   one's output (`--log run.jsonl`, then `render run.jsonl`).
@@ -19,8 +22,11 @@ How a block is run:
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -38,6 +44,7 @@ NOT_HERE = re.compile(r"/dev/tty|\bCOM\d|^\s*sudo\b|\bpip install\b|^\s*make\b|"
                       r"armctl (teleop|calibrate|sim serve)\b")
 LANGS = {"sh": "sh", "bash": "sh", "shell": "sh", "python": "python", "py": "python"}
 TIMEOUT_S = 300
+PLAIN = re.compile(r"^armctl\s[^|;&<>`$()]*$")
 
 
 @dataclass(frozen=True)
@@ -111,6 +118,24 @@ def _env() -> dict[str, str]:
     return env
 
 
+def _in_process(argv: list[str], cwd: Path) -> tuple[int, str, str]:
+    """`armctl ARGV` through `armctl.cli.main` in `cwd`: (exit code, stdout, stderr)."""
+    from armctl.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    here = Path.cwd()
+    try:
+        os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(argv)
+            except SystemExit as exc:  # --help, --version, argparse errors
+                code = exc.code if isinstance(exc.code, int) else 0 if exc.code is None else 2
+    finally:
+        os.chdir(here)
+    return code, out.getvalue(), err.getvalue()
+
+
 def commands(text: str) -> list[tuple[str, int]]:
     """(command, expected exit code) per line; comment-only and blank lines dropped."""
     out = []
@@ -151,17 +176,21 @@ def test_example_runs_as_written(block: Block, workdirs, tmp_path_factory):
             if NOT_HERE.search(line):
                 skipped.append(line.split("#")[0].strip())
                 continue
-            runs.append((["bash", "-c", f"set -o pipefail; {line}"], code, line))
+            runs.append((None if PLAIN.match(line.split("#")[0].strip()) else
+                         ["bash", "-c", f"set -o pipefail; {line}"], code, line))
         if not runs:
             pytest.skip(f"needs hardware, root or a person: {'; '.join(skipped)}")
     output = ""
     for argv, code, shown in runs:
-        proc = subprocess.run(argv, cwd=cwd, env=_env(), capture_output=True, text=True,
-                              timeout=TIMEOUT_S, stdin=subprocess.DEVNULL)
-        output += proc.stdout + proc.stderr
-        assert proc.returncode == code, (
-            f"{block.id}: `{shown}` exited {proc.returncode}, the text says {code}\n"
-            f"{proc.stdout}{proc.stderr}")
-        assert "Traceback" not in proc.stderr, f"{block.id}: `{shown}`\n{proc.stderr}"
+        if argv is None:
+            got, out, err = _in_process(shlex.split(shown, comments=True)[1:], cwd)
+        else:
+            proc = subprocess.run(argv, cwd=cwd, env=_env(), capture_output=True, text=True,
+                                  timeout=TIMEOUT_S, stdin=subprocess.DEVNULL)
+            got, out, err = proc.returncode, proc.stdout, proc.stderr
+        output += out + err
+        assert got == code, (
+            f"{block.id}: `{shown}` exited {got}, the text says {code}\n{out}{err}")
+        assert "Traceback" not in err, f"{block.id}: `{shown}`\n{err}"
     for text in expectations(block):
         assert text in output, f"{block.id}: the text claims {text!r}; the output was\n{output}"
