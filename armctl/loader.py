@@ -165,10 +165,15 @@ def parse_yaml(text: str, where: str) -> Any:
     """YAML text -> plain Python data; errors as one line with the line number."""
     try:
         return yaml.load(text, Loader=Yaml12Loader)  # noqa: S506 (a SafeLoader subclass)
+    except yaml.reader.ReaderError as exc:  # a control character YAML does not allow
+        line = text.count("\n", 0, exc.position) + 1
+        raise ConfigError(f"{where}: not valid YAML (line {line}: character "
+                          f"{exc.character!r} is not allowed in YAML text)") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         problem = getattr(exc, "problem", None) or str(exc).strip() or "syntax error"
         line = f"line {mark.line + 1}: " if mark is not None else ""
+        problem = " ".join(str(problem).split())  # always one line
         raise ConfigError(f"{where}: not valid YAML ({line}{problem})") from None
     except RecursionError:
         raise ConfigError(f"{where}: not valid YAML (nested too deeply)") from None
