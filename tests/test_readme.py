@@ -194,3 +194,28 @@ def test_example_runs_as_written(block: Block, workdirs, tmp_path_factory):
         assert "Traceback" not in err, f"{block.id}: `{shown}`\n{err}"
     for text in expectations(block):
         assert text in output, f"{block.id}: the text claims {text!r}; the output was\n{output}"
+
+
+def _tracked_text_files() -> list[Path]:
+    out = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True)
+    if out.returncode != 0:
+        pytest.skip("not a git checkout")
+    return [ROOT / name for name in out.stdout.split()
+            if Path(name).suffix in {".py", ".md", ".yaml", ".json", ".toml", ".txt", ""}
+            and (ROOT / name).is_file()]
+
+
+def test_every_pointer_to_a_document_names_a_file_that_exists():
+    """Code, configs, messages and docs point at docs/*.md (and README.md, CHANGELOG.md), never
+    at a design note the repo does not carry."""
+    design = "DESIGN" + ".md"  # spelled apart so this file does not point at it either
+    pointer = re.compile(r"(?<![/\w.-])((?:docs/)?[\w-]+\.md)\b")  # not the end of a URL
+    missing = []
+    for path in _tracked_text_files():
+        text = path.read_text(encoding="utf-8", errors="replace")
+        assert design not in text, f"{path.relative_to(ROOT)} points at {design}"
+        for name in set(pointer.findall(text)):
+            here = (path.parent / name) if not name.startswith("docs/") else ROOT / name
+            if not (here.is_file() or (ROOT / name).is_file() or (ROOT / "docs" / name).is_file()):
+                missing.append(f"{path.relative_to(ROOT)}: {name}")
+    assert not missing, missing
