@@ -10,6 +10,9 @@ How a block is run:
   `armctl.cli.main`, which is what the `armctl` script calls: the compiled kernels stay warm
   and the examples take seconds, not minutes; anything else runs in bash.
 - ```python: the whole block as one script in the same directory; it must exit 0.
+- A plain ``` block of `$ armctl ...` lines is a transcript: each command runs and every line
+  shown after it must appear in its output, numbers aside (times and counts vary; words, units
+  and columns must not).
 - The blocks of one file share the directory, in order, so a later block may use an earlier
   one's output (`--log run.jsonl`, then `render run.jsonl`).
 - An HTML comment on the line just before the fence steers it: `<!-- test: skip (why) -->`,
@@ -40,9 +43,10 @@ DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 FENCE = re.compile(r"^```([\w-]*)\s*$")
 MARKER = re.compile(r"^<!--\s*test:\s*(.*?)\s*-->\s*$")
 EXIT = re.compile(r"#.*\(exit (\d+)\b")
-NOT_HERE = re.compile(r"/dev/tty|\bCOM\d|^\s*sudo\b|\bpip install\b|^\s*make\b|"
+NOT_HERE = re.compile(r"/dev/tty|/dev/pts|\bCOM\d|^\s*sudo\b|\bpip install\b|^\s*make\b|"
                       r"armctl (teleop|calibrate|sim serve)\b")
-LANGS = {"sh": "sh", "bash": "sh", "shell": "sh", "python": "python", "py": "python"}
+LANGS = {"sh": "sh", "bash": "sh", "shell": "sh", "python": "python", "py": "python",
+         "": "transcript"}
 TIMEOUT_S = 300
 PLAIN = re.compile(r"^armctl\s[^|;&<>`$()]*$")
 
@@ -79,7 +83,8 @@ def blocks(path: Path) -> list[Block]:
         while k >= 0 and MARKER.match(lines[k]):
             directives.insert(0, MARKER.match(lines[k]).group(1))
             k -= 1
-        if lang in LANGS:
+        body = lines[start + 1:j]
+        if lang in LANGS and (lang or any(line.startswith("$ ") for line in body)):
             out.append(Block(path, start + 1, LANGS[lang], "\n".join(lines[start + 1:j]),
                              tuple(directives)))
         i = j + 1
@@ -153,7 +158,7 @@ def expectations(block: Block) -> list[str]:
 
 def test_the_docs_have_runnable_examples():
     """The harness finds the blocks (a renamed fence would otherwise test nothing)."""
-    assert len(ALL) >= 10 and {b.lang for b in ALL} == {"sh", "python"}
+    assert len(ALL) >= 10 and {b.lang for b in ALL} == {"sh", "python", "transcript"}
     assert {b.file.name for b in ALL} >= {"README.md", "hardware.md"}
 
 
@@ -165,6 +170,8 @@ def test_example_runs_as_written(block: Block, workdirs, tmp_path_factory):
     if block.lang == "python" and "matplotlib" in block.text:
         pytest.importorskip("matplotlib")
     cwd = _workdir(workdirs, tmp_path_factory, block.file)
+    if block.lang == "transcript":
+        return _transcript(block, cwd)
     if block.lang == "python":
         script = cwd / f"block_{block.line}.py"
         script.write_text(block.text + "\n", encoding="utf-8")
@@ -219,3 +226,33 @@ def test_every_pointer_to_a_document_names_a_file_that_exists():
             if not (here.is_file() or (ROOT / name).is_file() or (ROOT / "docs" / name).is_file()):
                 missing.append(f"{path.relative_to(ROOT)}: {name}")
     assert not missing, missing
+
+
+def _masked(line: str) -> str:
+    return " ".join(re.sub(r"[-+]?\d+(?:[.,]\d+)*", "#", line).split())
+
+
+def _transcript(block: Block, cwd: Path) -> None:
+    """Each `$ armctl ...` of a plain block runs; the lines shown after it must be in its output
+    with numbers masked."""
+    steps: list[tuple[str, list[str]]] = []
+    for line in block.text.splitlines():
+        if line.startswith("$ "):
+            steps.append((line[2:], []))
+        elif steps and line.strip():
+            steps[-1][1].append(line)
+    ran = 0
+    for command, shown in steps:
+        plain = command.split("#")[0].strip()
+        if NOT_HERE.search(command) or not PLAIN.match(plain):
+            continue
+        code, out, err = _in_process(shlex.split(plain)[1:], cwd)
+        assert code == 0 and "Traceback" not in err, f"{block.id}: `{plain}` exited {code}\n{err}"
+        got = {_masked(x) for x in (out + err).splitlines()}
+        for line in shown:
+            assert _masked(line) in got, (
+                f"{block.id}: `{plain}` no longer prints a line like\n  {line}\nit printed\n"
+                f"{out}{err}")
+        ran += 1
+    if not ran:
+        pytest.skip("a transcript of commands that need hardware or never end")
