@@ -67,7 +67,9 @@ def test_problems_list_and_json_and_shorthand_links(tmp_path: Path) -> None:
     ("arm: {links: [0.1]}\ntargets: [{position: [0.1, 0, 3]}]", "list of 2 numbers"),
     ("arm: {links: [0.1]}\ntargets: [{link: elbow, position: [0.1, 0]}]", "no link named"),
     ("arm: {links: [{name: a, length: 0.1, parent: b}, {name: b, length: 0.1}]}\n"
-     "targets: [{position: [0.1, 0]}]", "listed after"),
+     "targets: [{position: [0.1, 0]}]", r"the parents form a loop \(a -> b -> a\)"),
+    ("arm: {links: [{name: a, length: 0.1, parent: b}, {name: b, length: 0.1, "
+     "parent: base}]}\ntargets: [{position: [0.1, 0]}]", "listed after"),
     ("arm: {links: [{name: a, length: 0.1, limits: [-1, 1]}]}\nstart: [2.0]\n"
      "targets: [{position: [0.1, 0]}]", "outside the limits"),
     ("arm: {links: [0.1]}\ntargets: [{position: [0.1, 0]}]\nsolver: {method: newton}",

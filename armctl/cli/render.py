@@ -7,6 +7,7 @@ import argparse
 import sys
 
 from armctl.cli.solve import add_scene_options
+from armctl.errors import InputError
 from armctl.problem import load_problems
 
 
@@ -28,6 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="the image to write (.png, .svg, .pdf)")
     parser.add_argument("--path", action="store_true",
                         help="also draw the path: the tip's trace and faint poses along it")
+    parser.add_argument("--config", metavar="FILE",
+                        help="for a log: the run's arm config, whose control.max_speed, "
+                        "max_accel and margin are drawn where the log does not record them")
     add_scene_options(parser)
     parser.set_defaults(func=run)
 
@@ -40,8 +44,18 @@ def run(args: argparse.Namespace) -> int:
     from armctl.control.plot_log import is_cycle_log, plot_log
 
     if is_cycle_log(args.file):  # a controller's cycle log (--log): plot it over time
-        print(plot_log(args.file, args.out))
+        limits = None
+        if args.config:
+            from armctl.config import load_config
+
+            control = load_config(args.config, require_calibration=False).control
+            limits = {"max_speed": control.max_speed, "max_accel": control.max_accel,
+                      "margin": control.margin}
+        print(plot_log(args.file, args.out, limits))
         return 0
+    if args.config:
+        raise InputError(f"--config applies to cycle logs; {args.file} is a problem file, "
+                         "which carries its own arm")
     to = None if args.to is None else (args.to[0], args.to[1])
     problems = load_problems(args.file, drag=args.drag, to=to, scale=args.scale,
                              on_note=lambda note: print(note, file=sys.stderr))

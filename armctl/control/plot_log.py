@@ -94,14 +94,17 @@ def _draw_limit(ax: Any, values: list[float] | None, name: str, unit: str, color
                        label=f"±{name} joint {j + 1}: {v:g} {unit}" if sign > 0 else None)
 
 
-def plot_log(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> str:
+def plot_log(path: str | os.PathLike[str], out: str | os.PathLike[str],
+             limits: dict[str, float] | None = None) -> str:
     """Draw the log at `path` into the image `out`; returns a one-line summary.
 
     Five panels over time: joint angles (present solid, commanded dashed), the commanded joint
     speeds and accelerations against the start record's `max_speed` / `max_accel`, the tip's
     position error (mm; with orientation targets also the worst error, mm or mrad: both are
     thousandths), and the clearance against the margin (when the start record carries it).
-    Events (start, plan, stop) are labelled vertical lines.
+    Events (start, plan, stop) are labelled vertical lines. ``limits`` (`max_speed`,
+    `max_accel`, `margin`; from the run's config, `render --config`) fill in what the log's
+    start record does not carry; the legend says where each limit came from.
     """
     from armctl.render import require_matplotlib, save_figure
 
@@ -112,7 +115,9 @@ def plot_log(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> str:
     events = [r for r in records if "event" in r and isinstance(r.get("t"), (int, float))]
     if not cycles:
         raise InputError(f"log {path}: no control cycles to plot")
-    start = next((r for r in events if r["event"] == "start"), None)
+    logged = next((r for r in events if r["event"] == "start"), None)
+    start = {**{k: v for k, v in (limits or {}).items()}, **(logged or {})}
+    source = {k: "log" if logged and k in logged else "config" for k in start}
     n = len(cycles[0]["present"])
     cycles = [r for r in cycles if len(r["present"]) == n and len(r["command"]) == n]
 
@@ -138,8 +143,9 @@ def plot_log(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> str:
     span = f"over {DERIVATIVE_SPAN_S * 1e3:g} ms"
     axes[1].set_ylabel(f"commanded speed\n(rad/s, {span})")
     axes[2].set_ylabel(f"commanded accel.\n(rad/s², {span})")
-    _draw_limit(axes[1], _limit(start, "max_speed", n), "max_speed", "rad/s", colors)
-    _draw_limit(axes[2], _limit(start, "max_accel", n), "max_accel", "rad/s²", colors)
+    for ax, key, unit in ((axes[1], "max_speed", "rad/s"), (axes[2], "max_accel", "rad/s²")):
+        name = key if source.get(key) != "config" else f"{key} (config)"
+        _draw_limit(ax, _limit(start, key, n), name, unit, colors)
 
     position = []
     for r in cycles:
@@ -162,10 +168,11 @@ def plot_log(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> str:
                      ha="center", va="center", color="grey")
     else:
         axes[4].plot(t, clear, color="tab:red", label="clearance of the pose read")
-        margin = start.get("margin") if start else None
+        margin = start.get("margin")
         if isinstance(margin, (int, float)):
+            where = " (config)" if source.get("margin") == "config" else ""
             axes[4].axhline(margin * 1e3, color="black", ls="--", lw=0.9,
-                            label=f"margin {margin * 1e3:g} mm")
+                            label=f"margin {margin * 1e3:g} mm{where}")
         else:
             axes[4].text(0.99, 0.95, "margin: not in the log", transform=axes[4].transAxes,
                          ha="right", va="top", fontsize=7, color="grey")

@@ -1,6 +1,9 @@
-"""A cycle log from a real move plots to an image; other files are not mistaken for logs."""
+"""A cycle log from a real move plots to an image that explains itself (limits, margin, events,
+units); CSV logs plot like JSON lines; other files are not mistaken for logs."""
 
 from __future__ import annotations
+
+import json
 
 import pytest
 
@@ -12,21 +15,64 @@ from armctl.errors import InputError
 pytest.importorskip("matplotlib")
 
 
-def test_a_move_log_plots(tmp_path):
-    log = tmp_path / "run.jsonl"
-    config = default_config()
-    with session(config, "sim", log_path=log) as ctl:
+@pytest.fixture()
+def figures(monkeypatch):
+    """The figures plot_log saves, kept open so the test can read what a user would see."""
+    import armctl.render
+
+    saved = []
+    real = armctl.render.save_figure
+
+    def keep(fig, out, **kwargs):
+        saved.append([[t.get_text() for t in ax.get_legend().get_texts()] if ax.get_legend()
+                      else [] for ax in fig.axes]
+                     + [[t.get_text() for ax in fig.axes for t in ax.texts]]
+                     + [[ax.get_ylabel() for ax in fig.axes]])
+        real(fig, out, **kwargs)
+
+    monkeypatch.setattr(armctl.render, "save_figure", keep)
+    return saved
+
+
+def _move_log(path):
+    with session(default_config(), "sim", log_path=path) as ctl:
         ctl.set_tip_target(0.05, 0.15)
         for _ in range(60):
             ctl.cycle()
         ctl.log_event("note", text="halfway")
         for _ in range(20):
             ctl.cycle()
+    return path
+
+
+@pytest.mark.parametrize("name", ["run.jsonl", "run.csv"])
+def test_a_move_log_plots_from_json_lines_and_from_csv(tmp_path, name, figures):
+    log = _move_log(tmp_path / name)
     assert is_cycle_log(log)
     out = tmp_path / "run.png"
     summary = plot_log(log, out)
     assert "80 cycles" in summary and "1 events" in summary
     assert out.read_bytes()[:4] == b"\x89PNG"
+    *legends, texts, labels = figures[0]
+    assert "joint 1" in legends[0] and "tip position error (mm)" in legends[3]
+    assert "note" in texts  # the event line is labelled
+    # without a start record or a config, no limit is drawn, and the plot says so
+    assert "max_speed: not in the log" in texts and "margin: not in the log" in texts
+    assert labels[3] == "tip error (mm)"
+
+
+def test_limits_come_from_the_start_record_else_from_the_config(tmp_path, figures):
+    log = _move_log(tmp_path / "run.jsonl")
+    start = {"t": 0.0, "event": "start", "max_speed": [1.5] * 3, "max_accel": [8.0, 8.0, 6.0]}
+    logged = tmp_path / "logged.jsonl"
+    logged.write_text(json.dumps(start) + "\n" + log.read_text())
+    plot_log(logged, tmp_path / "a.png", {"max_speed": 9.0, "max_accel": 9.0, "margin": 0.01})
+    *legends, texts, _ = figures[0]
+    assert "±max_speed 1.5 rad/s" in legends[1]  # the log's, not the config's 9
+    assert "±max_accel joint 3: 6 rad/s²" in legends[2]
+    assert "margin 10 mm (config)" in legends[4]
+    plot_log(log, tmp_path / "b.png", {"max_speed": 1.5, "max_accel": 8.0, "margin": 0.01})
+    assert "±max_speed (config) 1.5 rad/s" in figures[1][1]
 
 
 def test_other_files_are_not_logs(tmp_path):
@@ -35,7 +81,7 @@ def test_other_files_are_not_logs(tmp_path):
     assert not is_cycle_log(problem)
     assert not is_cycle_log(tmp_path / "missing.yaml")
     assert is_cycle_log(tmp_path / "missing.jsonl")  # by name: its faults are told as a log's
-    empty = tmp_path / "e.jsonl"
-    empty.write_text('{"t": 0.0, "event": "plan"}\n')
+    events_only = tmp_path / "e.jsonl"
+    events_only.write_text('{"t": 0.0, "event": "plan"}\n')
     with pytest.raises(InputError, match="no control cycles"):
-        plot_log(empty, tmp_path / "e.png")
+        plot_log(events_only, tmp_path / "e.png")
