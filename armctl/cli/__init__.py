@@ -84,6 +84,14 @@ HELP: dict[str, tuple[str, str]] = {
                   "its range. See docs/hardware.md.",
                   "armctl calibrate --config my_arm.yaml --port /dev/ttyUSB0\n"
                   "armctl calibrate --config my_arm.yaml --out calib/my_arm.yaml"),
+    "setup": ("Give new servos their IDs and the bus's baud rate, one servo at a time, as the "
+              "config lists them (see docs/hardware.md).",
+              "armctl setup --config my_arm.yaml --port /dev/ttyUSB0\n"
+              "armctl setup --config my_arm.yaml --port sim"),
+    "doctor": ("Check the host (port permissions, the adapter's latency timer), the bus and "
+               "every servo against the config, with a fix for each problem found.",
+               "armctl doctor --config my_arm.yaml --port /dev/ttyUSB0\n"
+               "armctl doctor --port sim"),
     "sim": ("Simulated Dynamixel servos that speak Protocol 2.0 byte for byte, for any tool "
             "that talks to a serial port (`armctl scan`, Dynamixel Wizard, your own scripts).",
             "armctl sim serve\narmctl sim serve --servos 1:XL430-W250,2:XL330-M288"),
