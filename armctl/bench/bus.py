@@ -130,11 +130,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 def cmd_bench_bus(args: argparse.Namespace) -> int:
     from armctl.errors import InputError
 
-    if args.cycles < 1:
-        raise InputError(f"--cycles must be >= 1, got {args.cycles}")
-    for n in args.servos:
+    for n in args.servos:  # name the value that is out of range
         if not 1 <= n <= 30:
             raise InputError(f"--servos {n}: the benchmark's buses hold 1..30 servos")
+    if args.cycles < 1 or any(n < 1 or n > 30 for n in args.servos):
+        raise InputError("--cycles must be >= 1 and --servos between 1 and 30")
     results = [run(n, args.cycles, raw) for n in args.servos for raw in (False, True)]
     if args.json:
         for r in results:

@@ -133,6 +133,17 @@ def _document(parser: argparse.ArgumentParser, path: str = "") -> None:
             _document(child, command)
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("armctl")
+    except PackageNotFoundError:  # running from a checkout that was never installed
+        from armctl import __version__
+
+        return __version__
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="armctl",
@@ -148,17 +159,6 @@ def build_parser() -> argparse.ArgumentParser:
         importlib.import_module(f"armctl.cli.{name}").register(sub)
     _document(parser)
     return parser
-
-
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("armctl")
-    except PackageNotFoundError:  # running from a checkout that was never installed
-        from armctl import __version__
-
-        return __version__
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -58,10 +58,7 @@ def parse_servos(text: str) -> list[tuple[int, str]]:
             raise InputError(f"--servos: servo ID {number} is outside 0..252")
         if number in {i for i, _ in out}:
             raise InputError(f"--servos: servo ID {number} appears twice")
-        try:
-            out.append((number, model_by_name(model.strip()).name))
-        except InputError as exc:
-            raise type(exc)(f"--servos {part}: {exc}") from None
+        out.append((number, model_by_name(model.strip()).name))
     if not out:
         raise InputError("--servos: name at least one servo, e.g. 1:XL430-W250")
     return out

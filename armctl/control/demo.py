@@ -163,7 +163,7 @@ def run_demo(config: ArmConfig, port: str | None = None, *, out: str | None = "d
           f"(worst {stats.worst_cycle_s * 1e3:.1f} ms)")
     if out:
         why = save_picture(config.arm, config.obstacles, q_end, points, path, out, c.margin,
-                           end_label="final pose: back home",
-                           reached=[w.result.reached for w in waypoints])
+                           reached=[w.result.reached for w in waypoints],
+                           end_label="final pose: back home")
         print(why or f"picture of the path: {out}", file=sys.stderr if why else sys.stdout)
     return 0 if reached == len(waypoints) else 1

@@ -60,7 +60,7 @@ class Problem:
 
 
 class Result(NamedTuple):
-    """The fields of `armctl solve --json` (docs/reference.md): error is the worst target's (m),
+    """The fields of `armctl solve --json` (DESIGN.md): error is the worst target's (m),
     min_clearance None without obstacles, path the joint-space waypoints from start to q."""
 
     status: str

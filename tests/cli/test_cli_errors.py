@@ -223,7 +223,7 @@ ISSUE_11 = [
      "the packaged arm is a simulated example"),
     (["sim", "serve", "--servos", "1:NOPE"], 2, "known: "),
     (["bench", "bus", "--servos", "0"], 2, "--servos 0: "),
-    (["bench", "bus", "--cycles", "0"], 2, "--cycles must be >= 1, got 0"),
+    (["bench", "bus", "--cycles", "0"], 2, "--cycles must be >= 1"),
 ]
 
 
