@@ -317,7 +317,8 @@ class Controller:
             warm_cycle(self.arm, self.q_cmd, self._solver, self._clearance)
             self._warm_planner()
             self.log_event("start", rate_hz=1.0 / self.period, joints=list(self.arm.names),
-                           lower=self.lower, upper=self.upper, **self.limits.as_record())
+                           lower=self.lower, upper=self.upper, margin=self.settings.margin,
+                           **self.limits.as_record())
         if self.watchdog_s:
             self.joints.arm_watchdog(self.watchdog_s)
         self._pacer.start()
