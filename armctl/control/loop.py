@@ -517,9 +517,11 @@ class Controller:
         if (result.status != "reached" and not nearer) or result.path is None \
                 or len(result.path) < 2:
             return None
-        # The command brakes while the planner thinks: the path starts where it came to rest.
+        # The path starts where the command was when it was asked for: a command that has
+        # moved on since (braking while the planner thought, or still moving) first comes to
+        # rest and back to that start, along the motion the guard checked cycle by cycle.
         path = [np.asarray(q, dtype=float) for q in result.path[1:]]
-        if not np.allclose(self.q_cmd, start):
+        if not np.allclose(self.q_cmd, start) or np.any(self._shaper.velocity != 0):
             path.insert(0, start)
         return path
 

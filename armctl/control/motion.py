@@ -40,6 +40,10 @@ from ruckig import (
 from armctl.control.limits import MotionLimits
 from armctl.errors import SafetyStop
 
+# At rest, for starting a path segment: below a tick's worth of motion in an hour.
+REST_V = 1e-6  # rad/s
+REST_A = 1e-4  # rad/s^2
+
 
 class Step(NamedTuple):
     """This cycle's command, the joint velocity and acceleration it implies, and whether the
@@ -131,6 +135,13 @@ class Shaper:
         goal = np.clip(goal, self.lower, self.upper)
         seg = self._seg
         if seg is None or not np.array_equal(seg[3], goal):
+            if max(map(abs, self._v)) > REST_V or max(map(abs, self._a)) > REST_A:
+                # A segment starts from rest: a path asked for on the move (teleop's home, say)
+                # first brakes, within the limits, instead of dropping the motion across it.
+                step = self.brake()
+                if not step.arrived:
+                    return step._replace(arrived=False)
+            self._v, self._a = list(self._zero), list(self._zero)
             start = np.array(self._q)
             d = goal - start
             length = float(np.linalg.norm(d))
@@ -145,11 +156,9 @@ class Shaper:
             inp.max_velocity = [float(np.min(lim.max_speed[moving] / np.abs(u[moving])))]
             inp.max_acceleration = [float(np.min(lim.max_accel[moving] / np.abs(u[moving])))]
             inp.max_jerk = [float(np.min(lim.max_jerk[moving] / np.abs(u[moving])))]
-            # Motion across the segment is dropped: a path starts from rest (the arm stalled,
-            # or braked while the planner thought), so there is none to speak of.
             inp.current_position = [0.0]
-            inp.current_velocity = [max(0.0, float(np.dot(self._v, u)))]
-            inp.current_acceleration = [float(np.dot(self._a, u))]
+            inp.current_velocity = [0.0]
+            inp.current_acceleration = [0.0]
             inp.target_position = [length]
             inp.target_velocity = [0.0]
             inp.target_acceleration = [0.0]

@@ -135,3 +135,26 @@ def test_paced_clock_moves_the_simulated_servos_with_the_wall_clock():
     clock.sleep(0.002)
     assert clock.now() >= before + 0.002
     assert sim.now() >= before + 0.002  # the servos were advanced to the time waited until
+
+
+def test_a_segment_asked_for_on_the_move_brakes_first_then_stays_on_its_line():
+    limits = MotionLimits.of(3, 1.5, 8.0, 50.0)
+    shaper = Shaper(limits, DT, LOWER, UPPER)
+    path = [shaper.q]
+    for _ in range(40):
+        path.append(shaper.toward(np.array([2.0, -1.0, 1.0])).q)
+    goal = np.array([-1.0, 1.0, 0.0])
+    rest = None
+    for _ in range(1000):
+        step = shaper.along(goal)
+        path.append(step.q)
+        if rest is None and not np.any(step.velocity):
+            rest = step.q  # braked to rest: the straight segment starts here
+        elif rest is not None:
+            u = (goal - rest) / np.linalg.norm(goal - rest)
+            along = step.q - rest
+            np.testing.assert_allclose(along - (along @ u) * u, 0.0, atol=1e-5)
+        if step.arrived:
+            break
+    assert step.arrived and rest is not None
+    within(np.array(path), limits)
