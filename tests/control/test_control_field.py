@@ -101,3 +101,31 @@ def test_a_target_only_the_config_limits_allow_is_blocked_by_the_calibration(tmp
     assert not result.reached
     assert result.reason.startswith("blocked by joint limits"), result.reason
     assert result.elapsed_s < 10  # of arm time: the stall and one plan, not the 30 s timeout
+
+
+def test_the_teleop_stream_keeps_the_limits_too(tmp_path):
+    """Random arrow keys, step changes and homing (a planned path) in a teleop session: the
+    commanded stream over the cycle log keeps the same limits."""
+    import random
+
+    from armctl.control.teleop import Teleop
+
+    log = tmp_path / "teleop.jsonl"
+    config = default_config()
+    c = config.control
+    rng = random.Random(4)
+    keys = ["up", "down", "left", "right", "w", "a", "s", "d", "+", "-", "h"]
+    with session(config, "sim", log_path=log) as ctl:
+        t = Teleop(ctl, config.home(), tolerance=c.tolerance)
+        for k in range(1500):
+            if k % 5 == 0:
+                t.press(rng.choice(keys))
+            t.tick()
+    cycles = [r for r in read_log(log) if "cycle" in r]
+    assert not [r for r in cycles if "refused" in r]  # the guard never had to stop it dead
+    q = np.array([r["command"] for r in cycles])
+    dt = 1.0 / c.rate_hz
+    tick = 2 * math.pi / 4096
+    for w, limit, power in ((5, c.max_speed, 1), (5, c.max_accel, 2), (10, c.max_jerk, 3)):
+        rates = window_rates(q, dt, w)[power - 1]
+        assert np.max(np.abs(rates)) <= limit + (2 ** power) * tick / (w * dt) ** power
