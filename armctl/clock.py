@@ -23,7 +23,6 @@ class Clock(Protocol):
     def sleep(self, dt: float) -> None: ...
 
 
-@runtime_checkable
 class SteppedClock(Clock, Protocol):
     """A simulated clock that can also jump to a time (the simulator's `SimClock`)."""
 

@@ -14,6 +14,7 @@ import contextlib
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import cast
 
 from armctl.clock import Clock, SteppedClock
 from armctl.config import ArmConfig
@@ -75,9 +76,9 @@ def session(
         joints = connect(config, quiet=quiet, sim_positions=sim_positions)  # takes the lock
         stack.callback(joints.close, control.on_exit)
         log = stack.enter_context(CycleLog(log_file)) if log_file else None
-        clock: Clock = (PacedClock(joints.clock)
-                        if realtime and isinstance(joints.clock, SteppedClock)
-                        else joints.clock)
+        clock: Clock = joints.clock
+        if realtime and clock.simulated:  # the simulator's clock: a SteppedClock
+            clock = PacedClock(cast(SteppedClock, clock))
         controller = Controller(
             joints, config.arm, config.obstacles, control.solver_settings(),
             MotionLimits.of(config.arm.n, control.max_speed, control.max_accel,
