@@ -143,18 +143,12 @@ def cmd_move(args: argparse.Namespace) -> int:
 
 def cmd_home(args: argparse.Namespace) -> int:
     from armctl.control.session import session
-    from armctl.kinematics.fk import forward
-    from armctl.kinematics.targets import Target
 
     _finite(args)
     config = arm_config(args)
     home = np.asarray(config.home(), dtype=float)
-    tips = forward(config.arm, home).tips
-    # Every link tip at its home position pins every joint, and the IK (with avoidance) bends
-    # around obstacles on the way instead of swinging straight through them in joint space.
-    targets = [Target(i, (float(p[0]), float(p[1]))) for i, p in enumerate(tips)]
     with session(config, args.port, log_path=args.log, realtime=args.realtime) as ctl:
-        result = ctl.move_to(targets, config.control.tolerance, timeout_s=args.timeout)
+        result = ctl.home(home, config.control.tolerance, timeout_s=args.timeout)
         stats = ctl.stats()
     degrees = ", ".join(f"{math.degrees(a):.1f}" for a in home)
     return _report("home", result, f"[{degrees}]°", stats)

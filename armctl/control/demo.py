@@ -150,9 +150,7 @@ def run_demo(config: ArmConfig, port: str | None = None, *, out: str | None = "d
     with session(config, log_path=log_path, realtime=realtime) as ctl:
         waypoints, path = drive_tour(ctl, points, c.tolerance, say=say)
         home_q = np.asarray(config.home(), dtype=float)
-        home = forward(config.arm, home_q).tips
-        back = ctl.move_to([Target(i, (float(p[0]), float(p[1]))) for i, p in enumerate(home)],
-                           c.tolerance, timeout_s=8.0,
+        back = ctl.move_to(ctl.home_targets(home_q), c.tolerance, timeout_s=8.0,
                            on_cycle=lambda cy: path.append(cy.present))
         # The picture ends there, so the text says so too.
         degrees = ", ".join(f"{math.degrees(a):.0f}" for a in home_q)

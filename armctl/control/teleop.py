@@ -171,9 +171,8 @@ class Teleop:
 
     def _home(self) -> None:
         pose = forward(self.arm, self.home_q)
-        targets = [Target(i, (float(p[0]), float(p[1]))) for i, p in enumerate(pose.tips)]
         try:
-            planned = self.c.plan_to(targets, self.tolerance)
+            planned = self.c.plan_to(self.c.home_targets(self.home_q), self.tolerance)
         except SafetyStop as exc:
             self.state = replace(self.state, message=str(exc))
             return
