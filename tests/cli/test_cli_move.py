@@ -100,7 +100,7 @@ def test_sigterm_mid_move_ends_holding_with_one_line(tmp_path):
         cwd=Path(__file__).resolve().parents[2], env={**os.environ, "PYTHONUNBUFFERED": "1"})
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None:
-        if log.exists() and log.read_text().count("\n") >= 20:
+        if log.exists() and log.read_text().count("\n") >= 21:  # the start record, 20 cycles
             break
         time.sleep(0.05)
     proc.send_signal(signal.SIGTERM)
