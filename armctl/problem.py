@@ -19,8 +19,8 @@ import yaml
 from armctl.errors import ConfigError, InputError
 from armctl.kinematics.model import BASE, Arm, Link
 from armctl.kinematics.obstacles import Circle
-from armctl.kinematics.settings import SolverSettings
-from armctl.kinematics.solve import Problem
+from armctl.kinematics.records import Problem
+from armctl.kinematics.settings import RETIRED, SolverSettings
 from armctl.kinematics.targets import Target
 from armctl.sections import check_keys, fail, mapping, number, parse_arm, parse_obstacles, vector
 
@@ -169,6 +169,9 @@ def parse_solver(value: Any, where: str) -> SolverSettings:
     if value is None:
         return SolverSettings()
     value = mapping(value, where)
+    for key in value:
+        if key in RETIRED:
+            raise ConfigError(f"{where}.{key}: {RETIRED[key]}")
     check_keys(value, SolverSettings.keys(), where)
     try:
         return SolverSettings(**value)

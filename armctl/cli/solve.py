@@ -11,7 +11,8 @@ import json
 import math
 import sys
 
-from armctl.kinematics.solve import Result, solve
+from armctl.kinematics.records import Result
+from armctl.kinematics.solve import solve
 from armctl.problem import DEFAULT_SCALE, load_problems
 
 
@@ -50,6 +51,9 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps(r.to_json()))
     else:
         print(format_table(results, show_path=args.path))
+        for r in results:
+            if r.detail:
+                print(f"{r.name or 'problem'}: {r.status}: {r.detail}")
     return 0 if all(r.status == "reached" for r in results) else 1
 
 
@@ -59,12 +63,15 @@ def _mm(x: float | None) -> str:
 
 def format_table(results: list[Result], show_path: bool = False) -> str:
     """One row per problem: lengths in mm, angles in degrees, for a human reading a terminal."""
-    header = ("problem", "status", "error mm", "iters", "clearance mm", "time ms", "q deg")
+    angles = any(r.orientation_error is not None for r in results)
+    header = ("problem", "status", "error mm", *(("angle mrad",) if angles else ()), "iters",
+              "clearance mm", "time ms", "q deg")
     rows = [header]
     for r in results:
         q = " ".join(f"{math.degrees(v):.1f}" for v in r.q)
-        rows.append((r.name, r.status, _mm(r.error), str(r.iterations), _mm(r.min_clearance),
-                     f"{r.time_ms:.3f}", q))
+        angle = ("-" if r.orientation_error is None else f"{r.orientation_error * 1e3:.3f}",)
+        rows.append((r.name, r.status, _mm(r.error), *(angle if angles else ()),
+                     str(r.iterations), _mm(r.min_clearance), f"{r.time_ms:.3f}", q))
     widths = [max(len(row[c]) for row in rows) for c in range(len(header) - 1)]
     lines = ["  ".join(cell.ljust(w) for cell, w in zip(row[:-1], widths, strict=True))
              + "  " + row[-1] for row in rows]

@@ -4,10 +4,21 @@ A target behind an obstacle is a local minimum for any gradient method: the arm 
 the obstacle and comes to rest. The planner (1) finds collision-free IK solutions by seeded
 restarts: random collision-free seeds, each solved by plain IK and, when that lands in
 collision, by the constraint solver; (2) connects the start to any of them with RRT-Connect
-(Kuffner & LaValle 2000) in joint space; (3) shortcuts the path. Every edge is checked by
-conservative advancement (`clearance.segment_clearance`): the step between two checked poses never
-moves any point farther than the clearance left above the margin plus 0.2 mm, so an accepted edge
-keeps at least margin − 0.2 mm everywhere, not only at samples.
+(Kuffner & LaValle 2000) in joint space; (3) shortcuts the path.
+
+With held tips (a tree whose other branch is locked) the search runs on the hold's constraint
+manifold, as CBiRRT does (Berenson et al. 2009): every new node is a short step projected back
+onto the manifold (Newton steps on the held tips), so the straight segment between two nodes
+moves a held tip by micrometres, and every edge is checked for that drift, not only its ends.
+
+Every edge is checked by conservative advancement (`clearance.segment_clearance`): the step
+between two checked poses never moves any point farther than the clearance left above the margin
+plus 0.2 mm, so an accepted edge keeps at least margin − 0.2 mm everywhere, not only at samples.
+
+Budgets count work (`Budget`: tree nodes added), and every random choice comes from one
+generator seeded by `solver.seed`, so a plan is the same on any machine, under any load, cold or
+warm; a wall-clock deadline exists only when the caller passes one, and a search it stops says
+so (`Budget.cut_short`).
 
 A drag (the mouse moving a tip while obstacles move) is re-solved every frame from the last
 pose, each frame against the obstacles where they will be at its end (`drag`).
@@ -24,6 +35,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from armctl.kinematics.avoidance import filter_for
 from armctl.kinematics.clearance import (
     Geometry,
     clearance_at,
@@ -31,24 +43,60 @@ from armctl.kinematics.clearance import (
     moved_all,
     segment_clearance,
 )
+from armctl.kinematics.fk import forward
+from armctl.kinematics.free import solve_free
 from armctl.kinematics.ik.loop import IKRun, StepFilter, ik_step
 from armctl.kinematics.model import Arm
 from armctl.kinematics.obstacles import Obstacle
 from armctl.kinematics.settings import SolverSettings
-from armctl.kinematics.targets import Target, resolve_holds
+from armctl.kinematics.targets import Target, resolve_holds, target_errors
 
 EDGE_RESOLUTION = 2e-4  # m: how far below the margin an accepted edge may dip, at most
 RRT_STEP = 0.35  # rad (joint-space Euclidean): the longest new edge of a tree
+HELD_STEP = 0.05  # rad: the longest new edge on a hold's manifold (its chord drifts ~0.1 mm)
+HOLD_DRIFT = 9e-4  # m: the farthest a held tip may get from home anywhere along a path
+PROJECT_TOL = 1e-7  # m: a projected pose's held tips are this close to home
 GOAL_MARGIN = 1e-3  # m: goals keep this much more than the margin, so edges leave them freely
 SHORTCUT_TRIES = 60
+PLAN_ROUNDS = 4  # restarts-then-RRT rounds; each round's RRT gets plan_nodes / PLAN_ROUNDS
+SEARCH_SAMPLES = 600  # the nearest-pose search's uniform samples of the free space
+SEARCH_KEEP = 10  # of which the nearest, mutually distinct ones are refined at rest
+SEARCH_APART = 0.3  # rad: refined samples differ by at least this (joint-space Euclidean)
 
 # the local constraint solve from a seed: (seed, settings) -> IKRun (reached, or at rest)
 LocalSolve = Callable[[np.ndarray, SolverSettings], IKRun]
+Box = tuple[np.ndarray, np.ndarray]
+
+
+class Budget:
+    """Work left to spend: tree nodes, counted, and an optional wall-clock deadline
+    (`time.perf_counter()` seconds) that only a caller with a real-time duty passes (the
+    control loop). `cut_short` records that the deadline, not the count, ended the search."""
+
+    def __init__(self, nodes: int, deadline: float | None = None) -> None:
+        self.left = nodes
+        self.deadline = deadline
+        self.cut_short = False
+
+    def spend(self, nodes: int = 1) -> bool:
+        """Take `nodes` if there are any left (and time, with a deadline); False when not."""
+        if self.left <= 0:
+            return False
+        if self.deadline is not None and time.perf_counter() > self.deadline:
+            self.cut_short = True
+            self.left = 0
+            return False
+        self.left -= nodes
+        return True
+
+    @property
+    def exhausted(self) -> bool:
+        return self.left <= 0
 
 
 class Plan(NamedTuple):
-    """status: reached (path from start to a collision-free solution) or blocked (no path in the
-    time budget; `q` is the best collision-free pose found, `path` None); `goals` how many
+    """status: reached (path from start to a collision-free solution) or blocked (no path within
+    the budget; `q` is the best collision-free pose found, `path` None); `goals` how many
     collision-free IK solutions were found, `free_reached` how many restarts reached the target
     with the obstacles ignored."""
 
@@ -59,9 +107,6 @@ class Plan(NamedTuple):
     goals: int
     iterations: int
     free_reached: int
-
-
-Box = tuple[np.ndarray, np.ndarray]
 
 
 def joint_box(arm: Arm, pinned: np.ndarray | None = None,
@@ -78,9 +123,118 @@ def joint_box(arm: Arm, pinned: np.ndarray | None = None,
 
 def edge_free(geo: Geometry, qa: np.ndarray, qb: np.ndarray, margin: float) -> bool:
     """The straight motion qa -> qb keeps clearance >= margin − EDGE_RESOLUTION throughout."""
-    floor = margin
-    return segment_clearance(geo, qa, qb, floor=floor, resolution=EDGE_RESOLUTION,
-                             stop_below=floor - 1e-12) >= floor - 1e-12
+    return segment_clearance(geo, qa, qb, floor=margin, resolution=EDGE_RESOLUTION,
+                             stop_below=margin - 1e-12) >= margin - 1e-12
+
+
+class Space:
+    """The configuration space the planner searches: inside the joint box, at least `margin`
+    from every obstacle, and with held tips at home (`holds`: link index and position).
+
+    A start inside the margin (but clear) may leave it only without losing clearance: an edge
+    from a pose inside the margin keeps at least that pose's clearance."""
+
+    def __init__(self, geo: Geometry, margin: float, start: np.ndarray,
+                 holds: Sequence[tuple[int, tuple[float, float]]] = (),
+                 box: Box | None = None) -> None:
+        arm = geo.arm
+        self.geo, self.arm, self.margin = geo, arm, margin
+        self.box = joint_box(arm) if box is None else box
+        self.links = np.array([link for link, _ in holds], dtype=np.int64)
+        self.home = np.array([xy for _, xy in holds], dtype=float).reshape(-1, 2)
+        self.step = HELD_STEP if len(self.links) else RRT_STEP
+        self.relaxed = clearance_at(geo, start) < margin
+        # per joint, how far from it a held tip can be: bounds the tip's motion along an edge
+        self._lever = (np.array([float(arm.link_reach[link]) for link in self.links])
+                       if len(self.links) else np.empty(0))
+
+    @property
+    def held(self) -> bool:
+        return len(self.links) > 0
+
+    def drift(self, q: np.ndarray) -> float:
+        """The farthest any held tip is from home at q (m)."""
+        if not self.held:
+            return 0.0
+        tips = forward(self.arm, q).tips[self.links]
+        return float(np.max(np.linalg.norm(tips - self.home, axis=1)))
+
+    def project(self, q: np.ndarray) -> np.ndarray | None:
+        """q moved onto the hold manifold by Gauss–Newton steps on the held tips (min-norm
+        joint change, limits clipped); None when it does not get there in 30 steps."""
+        q = np.clip(q, *self.box)
+        if not self.held:
+            return q
+        arm = self.arm
+        for _ in range(30):
+            pose = forward(arm, q)
+            e = (self.home - pose.tips[self.links]).reshape(-1)
+            if float(np.max(np.abs(e))) < PROJECT_TOL:
+                return q
+            jac = np.zeros((2 * len(self.links), arm.n))
+            for k, link in enumerate(self.links):
+                moves = arm.ancestors[link]
+                d = pose.tips[link] - pose.starts
+                jac[2 * k, moves] = -d[moves, 1]
+                jac[2 * k + 1, moves] = d[moves, 0]
+            jjt = jac @ jac.T + 1e-10 * np.eye(len(e))
+            q = np.clip(q + jac.T @ np.linalg.solve(jjt, e), *self.box)
+        return None
+
+    def edge_ok(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """The straight motion a -> b stays free (see the class) and keeps every held tip
+        within HOLD_DRIFT of home at every point, not only at the ends: between two checked
+        points a tip moves at most lever·|Δq|, so checks at that spacing bound it."""
+        floor = self.margin
+        if self.relaxed:
+            floor = min(floor, clearance_at(self.geo, a) - 1e-12)
+        if segment_clearance(self.geo, a, b, floor=floor, resolution=EDGE_RESOLUTION,
+                             stop_below=floor - 1e-12) < floor - 1e-12:
+            return False
+        if not self.held:
+            return True
+        d = b - a
+        sweep = float(np.max(self._lever)) * float(np.sum(np.abs(d)))
+        slack = HOLD_DRIFT - max(self.drift(a), self.drift(b))
+        if slack <= 0:
+            return False
+        pieces = max(1, math.ceil(sweep / slack))  # between checks a tip moves < slack / 2
+        return all(self.drift(a + s * d) <= HOLD_DRIFT - sweep / pieces / 2
+                   for s in np.arange(1, pieces) / pieces)
+
+    def steer(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+        """One step from a toward b, at most `step` long, on the manifold."""
+        d = b - a
+        dist = float(np.linalg.norm(d))
+        new = b if dist <= self.step else a + d * (self.step / dist)
+        return self.project(new) if self.held else np.clip(new, *self.box)
+
+    def sample(self, rng: np.random.Generator) -> np.ndarray | None:
+        q = rng.uniform(*self.box)
+        return self.project(q) if self.held else q
+
+    def connect(self, a: np.ndarray, b: np.ndarray, budget: Budget) -> list[np.ndarray] | None:
+        """The waypoints after a of a free motion to b along the manifold (straight without
+        holds), or None: steered steps, each edge checked, until b is one checked edge away."""
+        if not self.held:
+            return [b] if budget.spend() and self.edge_ok(a, b) else None
+        out, q = [], a
+        dist = float(np.linalg.norm(b - q))
+        while dist > self.step:
+            if not budget.spend():
+                return None
+            new = self.steer(q, b)
+            if new is None or not self.edge_ok(q, new):
+                return None
+            left = float(np.linalg.norm(b - new))
+            if left > dist - 1e-3 * self.step:  # the manifold turns away from b: no progress
+                return None
+            out.append(new)
+            q, dist = new, left
+        if not self.edge_ok(q, b):
+            return None
+        out.append(b)
+        return out
 
 
 class Restarts(NamedTuple):
@@ -96,39 +250,36 @@ class Restarts(NamedTuple):
     resting: list[tuple[float, np.ndarray]]  # every collision-free end pose with its error
 
 
-def collision_free_ik(arm: Arm, targets: Sequence[Target], geo: Geometry,
-                      settings: SolverSettings, rng: np.random.Generator, deadline: float,
-                      local: LocalSolve,
-                      want: int = 3, max_seeds: int = 40,
-                      goal_margin: float = GOAL_MARGIN, box: Box | None = None) -> Restarts:
-    """Seeded restarts: each random seed is solved by plain IK (the compiled loop, cheap); a
-    solution in collision is solved again from its seed by the constraint solver, which ends
-    collision-free (reached, or at rest against an obstacle). Goals keep `goal_margin` more than
-    the margin, so planned edges can leave them. With pinned joints in `box` (a tree whose other
-    branch holds a locked tip) the plain solve is skipped: it would move them."""
-    from armctl.kinematics.solve import solve_free
-
-    lo, hi = joint_box(arm) if box is None else box
-    pinned = bool(np.any(lo == hi))
+def collision_free_ik(space: Space, targets: Sequence[Target], settings: SolverSettings,
+                      rng: np.random.Generator, local: LocalSolve, want: int = 3,
+                      max_seeds: int = 40, goal_margin: float = GOAL_MARGIN) -> Restarts:
+    """Seeded restarts: each random seed (on the manifold) is solved by plain IK (the compiled
+    loop, cheap; holds are its primary task); a solution in collision, or whose held tips
+    moved, is solved again from its seed by the constraint solver, which ends collision-free
+    (reached, or at rest against an obstacle). Goals keep `goal_margin` more than the margin,
+    so planned edges can leave them."""
+    geo, arm = space.geo, space.arm
     goal_settings = replace(settings, margin=settings.margin + goal_margin)
     goals: list[np.ndarray] = []
     best_q, best_err, iters, free_reached = np.empty(0), math.inf, 0, 0
     resting: list[tuple[float, np.ndarray]] = []
     for _ in range(max_seeds):
-        if (want and len(goals) >= want) or time.perf_counter() > deadline:
+        if want and len(goals) >= want:
             break
-        seed = rng.uniform(lo, hi)
-        run = None if pinned else solve_free(arm, seed, targets, settings)
-        if run is not None:
-            iters += run.iterations
-            free_reached += run.status == "reached"
-        if run is None or run.status != "reached" or \
-                clearance_at(geo, run.q) < goal_settings.margin:
+        seed = space.sample(rng)
+        if seed is None:
+            continue
+        run = solve_free(arm, seed, targets, settings)
+        iters += run.iterations
+        free_reached += run.status == "reached"
+        if run.status != "reached" or clearance_at(geo, run.q) < goal_settings.margin \
+                or space.drift(run.q) > settings.tolerance:
             if clearance_at(geo, seed) < goal_settings.margin:
                 continue
             run = local(seed, goal_settings)
             iters += run.iterations
-            if clearance_at(geo, run.q) < goal_settings.margin:
+            if clearance_at(geo, run.q) < goal_settings.margin \
+                    or space.drift(run.q) > settings.tolerance:
                 continue
         resting.append((run.error, run.q))
         if run.error < best_err:
@@ -185,113 +336,164 @@ class _Tree:
 _TRAPPED, _ADVANCED, _REACHED = 0, 1, 2
 
 
-def _extend(tree: _Tree, q: np.ndarray, geo: Geometry, margin: float) -> tuple[int, int]:
+def _extend(tree: _Tree, q: np.ndarray, space: Space, budget: Budget) -> tuple[int, int]:
+    if not budget.spend():
+        return _TRAPPED, -1
     i = tree.nearest(q)
     near = tree.nodes[i]
-    d = q - near
-    dist = float(np.linalg.norm(d))
-    if dist <= RRT_STEP:
-        new, status = q, _REACHED
-    else:
-        new, status = near + d * (RRT_STEP / dist), _ADVANCED
-    if not edge_free(geo, near, new, margin):
+    new = space.steer(near, q)
+    if new is None or float(np.linalg.norm(new - near)) < 1e-9 or not space.edge_ok(near, new):
         return _TRAPPED, -1
-    return status, tree.add(new.copy(), i)
+    status = _REACHED if float(np.linalg.norm(q - new)) <= 1e-9 else _ADVANCED
+    return status, tree.add(np.array(new, copy=True), i)
 
 
-def _connect(tree: _Tree, q: np.ndarray, geo: Geometry, margin: float) -> tuple[int, int]:
-    status, i = _ADVANCED, -1
+def _connect(tree: _Tree, q: np.ndarray, space: Space, budget: Budget) -> tuple[int, int]:
+    status, i, last = _ADVANCED, -1, math.inf
     while status == _ADVANCED:
-        status, j = _extend(tree, q, geo, margin)
+        status, j = _extend(tree, q, space, budget)
         if status != _TRAPPED:
             i = j
+            gap = float(np.linalg.norm(tree.nodes[j] - q))
+            if status == _ADVANCED and gap > last - 1e-3 * space.step:
+                return _TRAPPED, i  # no progress: the manifold turns away
+            last = gap
     return status, i
 
 
-def rrt_connect(geo: Geometry, start: np.ndarray, goals: Sequence[np.ndarray], margin: float,
-                rng: np.random.Generator, deadline: float,
-                box: Box | None = None) -> np.ndarray | None:
+def rrt_connect(space: Space, start: np.ndarray, goals: Sequence[np.ndarray],
+                rng: np.random.Generator, budget: Budget,
+                max_nodes: int | None = None) -> np.ndarray | None:
     """RRT-Connect (Kuffner & LaValle 2000): grow a tree from each end, each extension followed
-    by a greedy CONNECT of the other tree toward the new node. Goals are all roots of one tree."""
-    arm = geo.arm
-    for g in goals:  # a straight line is the best path there is
-        if edge_free(geo, start, g, margin):
-            return np.array([start, g])
-    lo, hi = joint_box(arm) if box is None else box
-    a, b = _Tree(arm.n, [start]), _Tree(arm.n, goals)
+    by a greedy CONNECT of the other tree toward the new node. Goals are all roots of one tree.
+    Spends at most `max_nodes` of the budget (all that is left by default)."""
+    for g in goals:  # a straight (manifold-following) line is the best path there is
+        direct = space.connect(start, g, budget)
+        if direct is not None:
+            return np.array([start, *direct])
+    allowed = budget.left if max_nodes is None else min(max_nodes, budget.left)
+    mine = Budget(allowed, budget.deadline)
+    a, b = _Tree(space.arm.n, [start]), _Tree(space.arm.n, list(goals))
     a_is_start = True
-    while time.perf_counter() < deadline:
-        sample = rng.uniform(lo, hi)
-        status, i = _extend(a, sample, geo, margin)
-        if status != _TRAPPED:
-            status, j = _connect(b, a.nodes[i], geo, margin)
-            if status == _REACHED:
-                left, right = a.branch(i), b.branch(j)
-                if not a_is_start:
-                    left, right = right, left
-                return np.array(left[::-1] + right[1:])
-        a, b = b, a
-        a_is_start = not a_is_start
-    return None
+    try:
+        while not mine.exhausted:
+            sample = space.sample(rng)
+            if sample is None:
+                mine.spend()
+                continue
+            status, i = _extend(a, sample, space, mine)
+            if status != _TRAPPED:
+                status, j = _connect(b, a.nodes[i], space, mine)
+                if status == _REACHED:
+                    left, right = a.branch(i), b.branch(j)
+                    if not a_is_start:
+                        left, right = right, left
+                    return np.array(left[::-1] + right[1:])
+            a, b = b, a
+            a_is_start = not a_is_start
+        return None
+    finally:
+        budget.left -= allowed - max(0, mine.left)
+        budget.cut_short = budget.cut_short or mine.cut_short
 
 
-def shortcut(geo: Geometry, path: np.ndarray, margin: float, rng: np.random.Generator,
+def _length(path: Sequence[np.ndarray]) -> float:
+    return float(sum(np.linalg.norm(b - a) for a, b in zip(path[:-1], path[1:], strict=True)))
+
+
+def shortcut(space: Space, path: np.ndarray, rng: np.random.Generator,
              tries: int = SHORTCUT_TRIES) -> np.ndarray:
-    """Random shortcutting: replace the stretch between two waypoints by a straight edge when
-    that edge is free; the ends never move."""
+    """Random shortcutting: replace the stretch between two waypoints by a direct motion (on
+    the manifold with holds) when that motion is free and shorter; the ends never move."""
     pts = list(path)
+    budget = Budget(tries * (1 if not space.held else 64))
     for _ in range(tries):
-        if len(pts) <= 2:
+        if len(pts) <= 2 or budget.exhausted:
             break
         i, j = sorted(rng.choice(len(pts), size=2, replace=False))
         if j - i < 2:
             continue
-        if edge_free(geo, pts[i], pts[j], margin):
-            pts = pts[:i + 1] + pts[j:]
+        direct = space.connect(pts[i], pts[j], budget)
+        if direct is not None and _length([pts[i], *direct]) < _length(pts[i:j + 1]) - 1e-9:
+            pts = pts[:i + 1] + direct + pts[j + 1:]
     return np.array(pts)
+
+
+def holds_of(targets: Sequence[Target]) -> tuple[tuple[int, tuple[float, float]], ...]:
+    """The held tips of resolved targets: (link, where it is held)."""
+    return tuple((t.link, t.position) for t in targets
+                 if t.held and t.position is not None)
 
 
 def plan(arm: Arm, start: np.ndarray, targets: Sequence[Target],
          obstacles: tuple[Obstacle, ...], settings: SolverSettings,
-         local: LocalSolve, budget: float | None = None,
-         pinned: np.ndarray | None = None) -> Plan:
-    """Collision-free IK by restarts, then RRT-Connect and shortcutting, within `plan_time`.
-
-    `pinned` joints (a mask) keep their start values in every sample: for a tree whose locked
-    tip hangs off them, the search then runs in the joints that cannot move that tip."""
-    t0 = time.perf_counter()
-    deadline = t0 + (settings.plan_time if budget is None else budget)
+         local: LocalSolve, budget: Budget | None = None) -> Plan:
+    """Collision-free IK by restarts, then RRT-Connect and shortcutting, within `budget`
+    (default: `settings.plan_nodes` nodes, no deadline); held tips stay home all along."""
+    budget = Budget(settings.plan_nodes) if budget is None else budget
     geo = geometry(arm, obstacles)
     rng = np.random.default_rng(settings.seed)
     start = np.asarray(start, dtype=float)
     targets = resolve_holds(arm, start, targets)
-    box = joint_box(arm, pinned, start)
+    space = Space(geo, settings.margin, start, holds_of(targets))
     iters, free_reached = 0, 0
     goals: list[np.ndarray] = []
     best_q, best_err = np.empty(0), math.inf
-    while time.perf_counter() < deadline:
-        found = collision_free_ik(arm, targets, geo, settings, rng, deadline, local,
-                                  want=3 if not goals else 1, max_seeds=12, box=box)
+    share = max(1, settings.plan_nodes // PLAN_ROUNDS)
+    for _ in range(PLAN_ROUNDS):
+        if budget.exhausted:
+            break
+        found = collision_free_ik(space, targets, settings, rng, local,
+                                  want=3 if not goals else 1, max_seeds=12)
         iters += found.iterations
         free_reached += found.free_reached
         if found.best_error < best_err:
             best_q, best_err = found.best_q, found.best_error
         goals.extend(found.goals)
         if goals:
-            path = rrt_connect(geo, start, goals, settings.margin, rng, deadline, box)
+            path = rrt_connect(space, start, goals, rng, budget, share)
             if path is not None:
-                path = shortcut(geo, path, settings.margin, rng)
-                err = _error_at(arm, path[-1], targets)
+                path = shortcut(space, path, rng)
+                err = error_at(arm, path[-1], targets)
                 return Plan("reached", path[-1], err, path, len(goals), iters, free_reached)
     if best_q.size == 0:
-        best_q, best_err = start, _error_at(arm, start, targets)
+        best_q, best_err = start, error_at(arm, start, targets)
     return Plan("blocked", best_q, best_err, None, len(goals), iters, free_reached)
 
 
-def _error_at(arm: Arm, q: np.ndarray, targets: Sequence[Target]) -> float:
-    from armctl.kinematics.fk import forward
-    from armctl.kinematics.targets import target_errors
+def nearest_free_poses(space: Space, targets: Sequence[Target], settings: SolverSettings,
+                       rng: np.random.Generator, local: LocalSolve,
+                       samples: int = SEARCH_SAMPLES,
+                       keep: int = SEARCH_KEEP) -> tuple[list[tuple[float, np.ndarray]], int]:
+    """A global search of the free space for the pose nearest a target no collision-free pose
+    reaches: `samples` seeded uniform samples (on the manifold with holds) kept when at least
+    the margin clear, the `keep` nearest to the target that lie SEARCH_APART apart refined at
+    rest by the constraint solver; (error, pose) nearest first, and the iterations spent."""
+    scored: list[tuple[float, np.ndarray]] = []
+    for _ in range(samples):
+        q = space.sample(rng)
+        if q is None or clearance_at(space.geo, q) < space.margin:
+            continue
+        scored.append((error_at(space.arm, q, targets), q))
+    scored.sort(key=lambda item: item[0])
+    chosen: list[np.ndarray] = []
+    for _, q in scored:
+        if len(chosen) >= keep:
+            break
+        if all(float(np.linalg.norm(q - c)) >= SEARCH_APART for c in chosen):
+            chosen.append(q)
+    out, iters = [], 0
+    for q in chosen:
+        run = local(q, settings)
+        iters += run.iterations
+        if clearance_at(space.geo, run.q) >= space.margin - 1e-9 \
+                and space.drift(run.q) <= settings.tolerance:
+            out.append((run.error, run.q))
+    out.sort(key=lambda item: item[0])
+    return out, iters
 
+
+def error_at(arm: Arm, q: np.ndarray, targets: Sequence[Target]) -> float:
     return float(np.max(target_errors(forward(arm, q), targets)))
 
 
@@ -317,7 +519,7 @@ def drag(arm: Arm, q0: np.ndarray, frames: Sequence[Sequence[Target]],
     `make_filter(geometry, settings)` builds each frame's step filter (default: the mode of
     `settings.avoidance`)."""
     if make_filter is None:
-        from armctl.kinematics.avoidance import filter_for as make_filter
+        make_filter = filter_for
     q = np.asarray(q0, dtype=float)
     qs, clear, errs = [q], [], []
     pinned = None
@@ -340,5 +542,5 @@ def drag(arm: Arm, q0: np.ndarray, frames: Sequence[Sequence[Target]],
                 break
         qs.append(q)
         clear.append(min(seen))
-        errs.append(_error_at(arm, q, targets))
+        errs.append(error_at(arm, q, targets))
     return Drag(np.array(qs), np.array(clear), np.array(errs))

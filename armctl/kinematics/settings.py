@@ -25,8 +25,9 @@ class SolverSettings:
                target error is still large. `iterate` adapts it Levenberg–Marquardt style from
                there, down to a floor that shrinks with the error (`ik.loop.next_damping`,
                `ik.loop.damping_floor`); `ik_step` uses it as given.
-    tolerance  a target is reached when every target's error is below this (metres; radians for
-               an orientation target).
+    tolerance  a position target is reached when its tip is within this distance (m).
+    orientation_tolerance  an orientation target is reached when its angle error is below this
+               (rad). 1e-3 rad is below one tick of a 4096-tick Dynamixel (1.53 mrad).
     max_step   the largest joint step per iteration (rad, max-norm); bigger steps scale down
                uniformly, so the direction is kept.
     max_error  Buss's D_max: the task error each iteration aims at is clamped to this length (m),
@@ -37,7 +38,9 @@ class SolverSettings:
     margin     the clearance obstacle avoidance keeps from every obstacle (m).
     avoidance  how obstacles are avoided: "constraint" (hard constraints), "nullspace"
                (Maciejewski & Klein 1985), "none".
-    plan_time  the time budget of the planner when local avoidance gets stuck (s).
+    plan_nodes the planner's budget when local avoidance gets stuck: how many tree nodes
+               (RRT samples and constrained steps) it may add in all. A count of work, not
+               seconds, so the answer is the same on any machine, loaded or not, cold or warm.
     rest_step  the arm is at rest when the last joint step is below this (rad, max-norm).
     damper_gain  ξ of the velocity dampers (Faverjon & Tournassoud 1987): one iteration may close
                at most this fraction of a pair's gap above `margin` (0 < ξ <= 1).
@@ -50,7 +53,7 @@ class SolverSettings:
     max_iterations: int = 300
     margin: float = 0.01
     avoidance: str = "constraint"
-    plan_time: float = 1.0
+    plan_nodes: int = 4000
     max_step: float = 0.5
     max_error: float = 0.05
     alpha: float | None = None
@@ -58,6 +61,7 @@ class SolverSettings:
     rest_step: float = 1e-6
     damper_gain: float = 0.5
     seed: int = 0
+    orientation_tolerance: float = 1e-3
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -66,12 +70,14 @@ class SolverSettings:
             raise InputError(
                 f"solver.avoidance: {self.avoidance!r} is not one of {', '.join(AVOIDANCE_MODES)}"
             )
-        if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, int) \
-                or self.max_iterations < 1:
-            raise InputError("solver.max_iterations: must be a whole number >= 1")
-        for name in ("damping", "margin", "plan_time"):
+        for name in ("max_iterations", "plan_nodes"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise InputError(f"solver.{name}: must be a whole number >= 1")
+        for name in ("damping", "margin"):
             _finite(name, getattr(self, name), strict=False)
-        for name in ("tolerance", "max_step", "max_error", "gamma_max", "rest_step"):
+        for name in ("tolerance", "orientation_tolerance", "max_step", "max_error", "gamma_max",
+                     "rest_step"):
             _finite(name, getattr(self, name), strict=True)
         if not (isinstance(self.damper_gain, (int, float)) and 0 < self.damper_gain <= 1):
             raise InputError(f"solver.damper_gain: must be in (0, 1], got {self.damper_gain!r}")
@@ -83,6 +89,20 @@ class SolverSettings:
     @classmethod
     def keys(cls) -> tuple[str, ...]:
         return tuple(f.name for f in fields(cls))
+
+    @property
+    def solve_tolerance(self) -> float:
+        """The one tolerance the iteration stops at (it has one for every row): the tighter of
+        the two, so each kind of target then meets its own."""
+        return min(self.tolerance, self.orientation_tolerance)
+
+
+RETIRED: dict[str, str] = {
+    "plan_time": "no longer read: the planner's budget counts work, not seconds, so an answer "
+                 "cannot depend on the machine's speed or load; use plan_nodes (default 4000) "
+                 "instead",
+}
+"""Keys problem files used to have, and what to write instead."""
 
 
 def _finite(name: str, value: Any, *, strict: bool) -> None:

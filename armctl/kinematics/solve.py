@@ -1,7 +1,18 @@
-"""One IK problem in, one honest result out: the Python API behind `armctl solve`.
+"""One IK problem in, one honest result out: the policy behind `armctl solve`.
 
-Problems without obstacles are solved here (the compiled kernel where it applies, else the numpy
-loop); problems with obstacles go to `armctl.kinematics.avoidance.solve_with_obstacles`.
+This module alone decides which path a problem takes:
+1. a start that overlaps an obstacle is `infeasible` (nothing is solved);
+2. the local solve: the compiled kernel (or the numpy loop) without obstacles, the solve under
+   the avoidance filter with them;
+3. short of a target that geometry does not put out of reach: seeded restarts (no obstacles) or
+   the planner (`planning.plan`: restarts, RRT-Connect on the holds' manifold, shortcuts);
+4. when nothing reaches it: the best collision-free pose the arm can get to, found by a global
+   search of the free space (`planning.nearest_free_poses`) and a planned path there, at rest.
+
+Imports run one way: model ← ik ← free ← avoidance ← planning ← solve; nothing imports this
+module back. Every budget counts work and every random choice comes from `solver.seed`, so the
+same problem gives the same status, q and path on any machine; only `time_limit` (a caller's
+wall-clock cap) can cut a search short, and the result then says so (`cut_short`).
 """
 
 from __future__ import annotations
@@ -9,134 +20,157 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from types import ModuleType
-from typing import Any, NamedTuple
+from dataclasses import replace
+from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
-from armctl.errors import InputError
+from armctl.kinematics import planning
+from armctl.kinematics.avoidance import filter_for, local_solve
+from armctl.kinematics.clearance import (
+    Geometry,
+    _closest_on_segment,
+    any_moving,
+    clearance_at,
+    geometry,
+    moved_all,
+    path_clearance,
+    point_clearance,
+)
 from armctl.kinematics.fk import forward
-from armctl.kinematics.ik.loop import IKRun, iterate
-from armctl.kinematics.model import BASE, Arm
-from armctl.kinematics.obstacles import Obstacle
+from armctl.kinematics.free import (
+    distance_bound,
+    free_joints,
+    kernel,
+    retry_swung,
+    root_of,
+    solve_free,
+    split_errors,
+    swung_start,
+)
+from armctl.kinematics.ik.loop import IKRun, ik_step, iterate
+from armctl.kinematics.model import Arm
+from armctl.kinematics.obstacles import Circle, HalfPlane, Obstacle
+from armctl.kinematics.planning import Budget, Space
+from armctl.kinematics.records import STATUSES, Problem, Result
 from armctl.kinematics.settings import SolverSettings
-from armctl.kinematics.targets import Target, resolve_holds, wrap_angle
+from armctl.kinematics.targets import Target, resolve_holds
 
-STATUSES: tuple[str, ...] = ("reached", "unreachable", "blocked", "stalled", "infeasible")
-
-
-@dataclass(frozen=True)
-class Problem:
-    """An arm, where it starts (radians, link order), what it should reach, and how to solve."""
-
-    arm: Arm
-    start: tuple[float, ...]
-    targets: tuple[Target, ...]
-    solver: SolverSettings = field(default_factory=SolverSettings)
-    obstacles: tuple[Obstacle, ...] = ()
-    name: str = ""
-
-    def __post_init__(self) -> None:
-        if len(self.start) != self.arm.n:
-            raise InputError(
-                f"start has {len(self.start)} angles but the arm has {self.arm.n} links"
-            )
-        for a, link in zip(self.start, self.arm.links, strict=True):
-            if not math.isfinite(a):
-                raise InputError("start: every angle must be a finite number of radians")
-            if not (link.lower - 1e-12 <= a <= link.upper + 1e-12):
-                raise InputError(f"start: {a} rad is outside the limits of link {link.name!r}; "
-                                 "move it inside")
-        if not self.targets:
-            raise InputError("give at least one target")
-        for t in self.targets:
-            if not (0 <= t.link < self.arm.n):
-                raise InputError(f"target link index {t.link} is not a link of this arm")
-            values = (*(t.position or ()), *(() if t.orientation is None else (t.orientation,)))
-            if not all(math.isfinite(v) for v in values):
-                raise InputError(f"target for link {self.arm.names[t.link]!r}: position and "
-                                 "orientation must be finite numbers")
-
-
-class Result(NamedTuple):
-    """The fields of `armctl solve --json` (DESIGN.md): error is the worst target's (m),
-    min_clearance None without obstacles, path the joint-space waypoints from start to q."""
-
-    status: str
-    q: np.ndarray
-    error: float
-    iterations: int
-    min_clearance: float | None
-    time_ms: float
-    path: np.ndarray | None = None
-    name: str = ""
-
-    def to_json(self) -> dict[str, Any]:
-        out: dict[str, Any] = {
-            "name": self.name,
-            "status": self.status,
-            "q": [float(v) for v in self.q],
-            "error": float(self.error),
-            "iterations": int(self.iterations),
-            "min_clearance": None if self.min_clearance is None else float(self.min_clearance),
-            "time_ms": float(self.time_ms),
-        }
-        if self.path is not None:
-            out["path"] = [[float(v) for v in row] for row in self.path]
-        return out
-
-
-def solve(problem: Problem, path: bool = False) -> Result:
-    """Solve `problem`; `path=True` also returns the joint-space path. Geometry never raises.
-
-    Without obstacles, dls and transpose run in the compiled kernel (the numpy loop gives the
-    same answers, see `solve_free(compiled=False)`); what the problem needs packed for it is
-    prepared once and kept on the problem.
-    """
-    if problem.obstacles:
-        return _with_obstacles(problem, path)
-    prepared = problem.__dict__.get("_ik_prepared")
-    if prepared is None:
-        prepared = problem.__dict__["_ik_prepared"] = _prepare(problem)
-    q0, targets, fast = prepared
-    if fast is not None and not path:  # the hot path: one compiled call, nothing else
-        solve_one, geo, packed, params, no_path, ws_size, names = fast
-        t0 = time.perf_counter()
-        q = np.empty(problem.arm.n)
-        code, worst, k, _ = solve_one(geo, packed, params, q0, no_path, q, np.empty(ws_size))
-        if code == 1 and worst > _floor(problem, targets):  # at rest, not forced: restart
-            run = _restarted(problem, q0, targets, fast, IKRun(names[code], q, worst, k, None),
-                             False)
-            ms = (time.perf_counter() - t0) * 1e3
-            return Result(run.status, run.q, run.error, run.iterations, None, ms, None,
-                          problem.name)
-        ms = (time.perf_counter() - t0) * 1e3
-        return Result(names[code], q, worst, k, None, ms, None, problem.name)
-    t0 = time.perf_counter()
-    run = _solve_from(problem, q0, targets, fast, path)
-    if run.status == "unreachable" and run.error > _floor(problem, targets):
-        run = _restarted(problem, q0, targets, fast, run, path)
-    ms = (time.perf_counter() - t0) * 1e3
-    return Result(run.status, run.q, run.error, run.iterations, None, ms, run.path, problem.name)
-
+__all__ = ["STATUSES", "Problem", "Result", "distance_bound", "free_joints", "restart_floor",
+           "restart_seeds", "root_of", "solve", "solve_free", "swung_start"]
 
 RESTARTS = 12
 """Seeded restarts tried, at most, when a solve comes to rest short of a target that geometry
 does not put out of reach: one solve costs microseconds in the kernel, and on the default arm
 12 take random position+orientation targets from ~53 % to >= 99 % reached."""
 
+FRAME_TIME = 0.01  # s per iteration when a problem's obstacles move (a 100 Hz control loop)
+SETTLE_ROUNDS = 10  # restarts of the local run that let a blocked arm finish settling
+SURROGATE_SHARE = 4  # the plan toward the nearest free point gets plan_nodes / this
+CONNECT_SHARE = 8  # each candidate resting pose gets plan_nodes / this to be connected
+CANDIDATES = 6  # resting poses of an impossible target tried for a path, nearest first
+SURROGATE_INSET = 5e-3  # m inside the reach circle: a fully stretched arm is singular
+SURROGATE_GAP = 4e-3  # m beyond margin + link radius: clear of the planner's goal margin and the
+# dampers' buffer (1 mm each), so the tip can reach the point, not only approach it
 
-def _solve_from(problem: Problem, q0: np.ndarray, targets: tuple[Target, ...],
-                fast: tuple | None, path: bool) -> IKRun:
+
+def solve(problem: Problem, path: bool = False, time_limit: float | None = None) -> Result:
+    """Solve `problem`; `path=True` also returns the joint-space path. Geometry never raises.
+
+    `time_limit` (s of wall clock) is for callers with a real-time duty (the control loop):
+    without it the answer depends only on the problem; with it a search still running when it
+    expires stops and the result has `cut_short` set.
+    """
+    t0 = time.perf_counter()
+    budget = Budget(problem.solver.plan_nodes, None if time_limit is None else t0 + time_limit)
+    if problem.obstacles:
+        result = _with_obstacles(problem, path, budget)
+    else:
+        result = _without_obstacles(problem, path)
+    result = _judged(problem, result)
+    return result._replace(time_ms=(time.perf_counter() - t0) * 1e3, cut_short=budget.cut_short,
+                           name=problem.name)
+
+
+def _judged(problem: Problem, r: Result) -> Result:
+    """Position and orientation errors reported apart, each against its own tolerance: one
+    number in m and rad at once reads 1.2 mrad as "1.2 mm short"."""
+    if not any(t.orientation is not None for t in problem.targets):
+        return r
+    targets = resolve_holds(problem.arm, np.asarray(problem.start, dtype=float), problem.targets)
+    pos, ang = split_errors(problem.arm, r.q, targets)
+    s = problem.solver
+    status = r.status
+    met = pos <= s.tolerance and (ang is None or ang <= s.orientation_tolerance)
+    if met and status in ("unreachable", "stalled"):
+        status = "reached"
+    elif not met and status == "reached":
+        status = "unreachable"
+    return r._replace(status=status, error=pos, orientation_error=ang)
+
+
+class _Prepared(NamedTuple):
+    """What every solve of one obstacle-free problem shares."""
+
+    q0: np.ndarray
+    targets: tuple[Target, ...]
+    settings: SolverSettings  # the iteration's: one tolerance for every row (the tighter)
+    fast: tuple | None  # the compiled kernel's packed arrays, when it supports the method
+    floor: float  # `restart_floor`
+
+
+@lru_cache(maxsize=256)
+def _prepare(problem: Problem) -> _Prepared:
+    """Computed once per problem (a problem is frozen and hashable), kept outside it."""
+    q0 = np.array(problem.start, dtype=float)
+    q0.flags.writeable = False
+    targets = resolve_holds(problem.arm, q0, problem.targets)
+    settings = problem.solver
+    if any(t.orientation is not None for t in targets):
+        settings = replace(settings, tolerance=settings.solve_tolerance)
+    floor = restart_floor(problem.arm, targets, settings.tolerance)
+    k = kernel()
+    if not k.supports(settings):
+        return _Prepared(q0, targets, settings, None, floor)
+    n = problem.arm.n
+    fast = (k.solve_one_compiled(), k.arm_geometry(problem.arm), k.pack_targets(targets),
+            k.cached_params(problem.arm, settings), k.no_path(n),
+            k.workspace_size(n, k.task_rows(targets)), k.STATUS_NAMES)
+    return _Prepared(q0, targets, settings, fast, floor)
+
+
+def _without_obstacles(problem: Problem, path: bool) -> Result:
+    """The local solve, then seeded restarts when it rests short of what geometry forces.
+    Without path the compiled kernel is one call (the numpy loop gives the same answers)."""
+    try:
+        prep = _prepare(problem)
+    except TypeError:  # unhashable (a list where a tuple belongs): prepare it afresh
+        prep = _prepare.__wrapped__(problem)
+    q0, targets, settings, fast = prep.q0, prep.targets, prep.settings, prep.fast
+    if fast is not None and not path:  # the hot path: one compiled call, nothing else
+        solve_one, geo, packed, params, no_path, ws_size, names = fast
+        q = np.empty(problem.arm.n)
+        code, worst, k, _ = solve_one(geo, packed, params, q0, no_path, q, np.empty(ws_size))
+        run = IKRun(names[code], q, worst, k, None)
+        if code == 1 and worst > prep.floor:  # at rest, not forced: restart
+            run = _restarted(problem, prep, run, False)
+        return Result(run.status, run.q, run.error, run.iterations, None, 0.0)
+    run = _solve_from(problem.arm, q0, targets, settings, fast, path)
+    if run.status == "unreachable" and run.error > prep.floor:
+        run = _restarted(problem, prep, run, path)
+    return Result(run.status, run.q, run.error, run.iterations, None, 0.0, run.path)
+
+
+def _solve_from(arm: Arm, q0: np.ndarray, targets: tuple[Target, ...],
+                settings: SolverSettings, fast: tuple | None, path: bool) -> IKRun:
     """One local solve from q0 (with the swung retry), in the kernel when `fast` is prepared."""
     if fast is not None:
-        _, _, packed, params, _, _, _ = fast
-        return _kernel().kernel_solve(problem.arm, q0, targets, problem.solver, path,
-                                      params=params, packed=packed)
-    run = iterate(problem.arm, q0, targets, problem.solver, record_path=path)
+        return kernel().kernel_solve(arm, q0, targets, settings, path, params=fast[3],
+                                     packed=fast[2])
+    run = iterate(arm, q0, targets, settings, record_path=path)
     if run.status in ("unreachable", "stalled"):
-        run = _retry_swung(problem.arm, q0, targets, problem.solver, path, run)
+        run = retry_swung(arm, q0, targets, settings, path, run)
     return run
 
 
@@ -157,16 +191,7 @@ def restart_seeds(arm: Arm, q0: np.ndarray, targets: Sequence[Target], seed: int
     return seeds
 
 
-def free_joints(arm: Arm, targets: Sequence[Target]) -> np.ndarray:
-    """The joints that move no held tip (a bool mask): a restart may turn only these."""
-    held = [t.link for t in targets if t.held]
-    if not held:
-        return np.ones(arm.n, dtype=bool)
-    return ~arm.ancestors[held].any(axis=0)
-
-
-def _restarted(problem: Problem, q0: np.ndarray, targets: tuple[Target, ...],
-               fast: tuple | None, first: IKRun, path: bool) -> IKRun:
+def _restarted(problem: Problem, prep: _Prepared, first: IKRun, path: bool) -> IKRun:
     """The best of `first` and up to RESTARTS solves from seeded starts (the first reached
     one ends the search): a local solve at rest against a joint limit, or with an orientation
     or several targets, is a local minimum, not proof that the target is out of reach.
@@ -176,54 +201,15 @@ def _restarted(problem: Problem, q0: np.ndarray, targets: tuple[Target, ...],
     `iterations` counts every solve tried.
     """
     best, total = first, first.iterations
-    for seed in restart_seeds(problem.arm, q0, targets, problem.solver.seed):
-        run = _solve_from(problem, seed, targets, fast, path)
+    for seed in restart_seeds(problem.arm, prep.q0, prep.targets, problem.solver.seed):
+        run = _solve_from(problem.arm, seed, prep.targets, prep.settings, prep.fast, path)
         total += run.iterations
         if run.error < best.error or (run.status == "reached" and best.status != "reached"):
             best = run._replace(path=None if run.path is None
-                                else np.vstack([q0[None, :], run.path]))
+                                else np.vstack([prep.q0[None, :], run.path]))
         if best.status == "reached":
             break
     return best._replace(iterations=total)
-
-
-_KERNEL: ModuleType | None = None
-
-
-def _kernel() -> ModuleType:
-    """The compiled kernel module, imported on first use (numba loads slowly)."""
-    global _KERNEL
-    if _KERNEL is None:
-        from armctl.kinematics.ik import kernel
-
-        _KERNEL = kernel
-    return _KERNEL
-
-
-def _prepare(problem: Problem) -> tuple:
-    """What every solve of this problem shares: the start, the holds pinned, and for the kernel
-    the packed arrays (computed once, kept on the frozen problem)."""
-    q0 = np.array(problem.start, dtype=float)
-    targets = resolve_holds(problem.arm, q0, problem.targets)
-    kernel = _kernel()
-    if not kernel.supports(problem.solver):
-        return q0, targets, None
-    n = problem.arm.n
-    fast = (kernel.solve_one_compiled(), kernel.arm_geometry(problem.arm),
-            kernel.pack_targets(targets), kernel.cached_params(problem.arm, problem.solver),
-            kernel.no_path(n), kernel.workspace_size(n, kernel.task_rows(targets)),
-            kernel.STATUS_NAMES)
-    return q0, targets, fast
-
-
-def _floor(problem: Problem, targets: tuple[Target, ...]) -> float:
-    """`restart_floor` of the problem, computed on the first miss and kept, so a solve that
-    reaches its target never pays for it."""
-    floor = problem.__dict__.get("_ik_floor")
-    if floor is None:
-        floor = problem.__dict__["_ik_floor"] = restart_floor(problem.arm, targets,
-                                                              problem.solver.tolerance)
-    return floor
 
 
 def restart_floor(arm: Arm, targets: tuple[Target, ...], tolerance: float) -> float:
@@ -243,91 +229,239 @@ def restart_floor(arm: Arm, targets: tuple[Target, ...], tolerance: float) -> fl
     return -math.inf
 
 
-def _with_obstacles(problem: Problem, path: bool) -> Result:
-    try:
-        from armctl.kinematics import avoidance
-    except ModuleNotFoundError as exc:
-        if exc.name not in ("armctl.kinematics.avoidance",):
-            raise
-        raise InputError(
-            f"problem {problem.name or '?'}: has obstacles, but obstacle avoidance is not "
-            "available in this build; remove the obstacles to solve without them"
-        ) from None
-    return avoidance.solve_with_obstacles(problem, path)
+# --- with obstacles -------------------------------------------------------------------------
 
 
-def solve_free(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: SolverSettings,
-               path: bool = False, compiled: bool | None = None) -> IKRun:
-    """Obstacle-free IK from q0 (holds pinned at q0), in the compiled kernel when `compiled`
-    (default: whenever it supports the method) or the numpy reference loop."""
-    q0 = np.asarray(q0, dtype=float)
-    targets = resolve_holds(arm, q0, targets)
-    if compiled is None:
-        compiled = _kernel().supports(settings)
-    if compiled:
-        return _kernel().kernel_solve(arm, q0, targets, settings, path)
-    run = iterate(arm, q0, targets, settings, record_path=path)
-    if run.status in ("unreachable", "stalled"):
-        run = _retry_swung(arm, q0, targets, settings, path, run)
-    return run
+def describe(ob: Obstacle) -> str:
+    """An obstacle in words, for a one-line message (metres)."""
+    if isinstance(ob, Circle):
+        return f"circle at ({ob.center[0]:g}, {ob.center[1]:g}) m, radius {ob.radius:g} m"
+    if isinstance(ob, HalfPlane):
+        return (f"half-plane through ({ob.point[0]:g}, {ob.point[1]:g}) m, free side "
+                f"({ob.normal[0]:g}, {ob.normal[1]:g})")
+    return (f"segment ({ob.start[0]:g}, {ob.start[1]:g})-({ob.end[0]:g}, {ob.end[1]:g}) m, "
+            f"radius {ob.radius:g} m")
 
 
-def _retry_swung(arm: Arm, q0: np.ndarray, targets: tuple[Target, ...],
-                 settings: SolverSettings, path: bool, run: IKRun) -> IKRun:
-    """Retry once from a swung start when the run came to rest (or stalled) farther from a lone
-    target than the arm's geometry forces.
-
-    The retry turns the target's root joint so the arm points at the target (`swung_start`):
-    from the given start the tip heads straight for the target and may have to curl through
-    the base, where joint limits can trap it (a local minimum, not a fact about the target).
-    The kernel's `_solve_one` does the same.
-    """
-    if len(targets) != 1:
-        return run
-    (target,) = targets
-    if target.position is None or target.orientation is not None:
-        return run
-    if run.error <= distance_bound(arm, target) + settings.tolerance:
-        return run
-    seed = swung_start(arm, q0, target)
-    if seed is None:
-        return run
-    retry = iterate(arm, seed, targets, settings, record_path=path)
-    if retry.error >= run.error:
-        return run
-    retry_path = None if retry.path is None else np.vstack([q0[None, :], retry.path])
-    return IKRun(retry.status, retry.q, retry.error, run.iterations + retry.iterations,
-                 retry_path)
+def _overlap(arm: Arm, start: np.ndarray, obstacles: tuple[Obstacle, ...]) -> str:
+    """Why the start is infeasible (the first obstacle a link capsule overlaps), or ''."""
+    for k, ob in enumerate(obstacles):
+        c = clearance_at(geometry(arm, (ob,), False), start)
+        if c < 0.0:
+            where = ("covers the arm's base" if point_clearance(arm.base_xy, (ob,)) < 0.0
+                     else f"overlaps the arm by {-c * 1e3:.1f} mm at the start")
+            return (f"obstacle {k + 1} ({describe(ob)}) {where}; move the start or the "
+                    "obstacle")
+    return ""
 
 
-def distance_bound(arm: Arm, target: Target) -> float:
-    """A lower bound on how close link `target.link`'s tip can get: the target's distance from
-    the base beyond the chain's stretched length (0 for a hold, which is where the tip is)."""
-    if target.position is None:
-        return 0.0
-    d = math.hypot(target.position[0] - arm.base[0], target.position[1] - arm.base[1])
-    return max(0.0, d - arm.link_reach[target.link])
+def _holds(problem: Problem) -> tuple[int, ...]:
+    return tuple(k for k, t in enumerate(problem.targets) if t.position is None)
 
 
-def root_of(arm: Arm, link: int) -> int:
-    while arm.links[link].parent != BASE:
-        link = arm.links[link].parent
-    return link
+def _with_obstacles(problem: Problem, path: bool, budget: Budget) -> Result:
+    """Local avoidance, then the planner when it stalls short of a reachable target.
+
+    Status: infeasible (the start overlaps an obstacle), reached (path from start), unreachable
+    (no pose reaches it even without obstacles), blocked (reachable without obstacles, but no
+    collision-free way found within plan_nodes; `q` is the best collision-free pose found, at
+    rest). `min_clearance` covers every iterate and every straight segment between waypoints of
+    the returned path."""
+    arm, settings = problem.arm, problem.solver
+    obstacles = tuple(problem.obstacles)
+    start = np.asarray(problem.start, dtype=float)
+    targets = resolve_holds(arm, start, problem.targets)
+    holds = _holds(problem)
+    why = _overlap(arm, start, obstacles)
+    if why:
+        err = planning.error_at(arm, start, targets)
+        return Result("infeasible", start.copy(), err, 0,
+                      clearance_at(geometry(arm, obstacles), start), 0.0,
+                      start[None, :].copy() if path else None, detail=why)
+    if any_moving(obstacles):
+        return _solve_moving(problem, targets, holds, path)
+    geo = geometry(arm, obstacles)
+    run = local_solve(geo, start, targets, settings, holds, record_path=True)
+    assert run.path is not None
+    best_q, best_err, best_path = run.q, run.error, run.path
+    iterations = run.iterations
+    status = "reached" if run.status == "reached" else "blocked"
+    if status != "reached":
+        free = solve_free(arm, start, targets, settings)
+        reachable = free.status == "reached"
+        out_of_reach = any(t.position is not None and distance_bound(arm, t) > settings.tolerance
+                           for t in targets)
+        inside = any(t.position is not None and not t.held and point_clearance(
+            np.array(t.position), obstacles) < settings.margin + arm.radii[t.link]
+            for t in targets)
+        if settings.avoidance == "constraint":
+            found = _global(geo, start, targets, settings, not (out_of_reach or inside),
+                            best_err, holds, budget)
+            iterations += found.iterations
+            reachable = reachable or found.free_reached > 0
+            if found.path is not None and found.error < best_err - 1e-9:
+                best_q, best_err, best_path = found.q, found.error, found.path
+            if found.status == "reached" and found.path is not None:
+                status = "reached"
+        if status != "reached":
+            status = "blocked" if reachable and not out_of_reach else "unreachable"
+            if filter_for(geo, settings, holds) is not None:
+                best_q, best_err, best_path, spent = _settle(geo, targets, settings, holds,
+                                                             best_q, best_err, best_path)
+                iterations += spent
+    clear = path_clearance(geo, best_path)
+    return Result(status, best_q, best_err, iterations, clear, 0.0, best_path if path else None)
 
 
-def swung_start(arm: Arm, q0: np.ndarray, target: Target) -> np.ndarray | None:
-    """q0 with the target link's root joint turned so its tip lies on the ray from the base
-    through the target (clipped to that joint's limits); None when nothing would change."""
-    assert target.position is not None
-    tip = forward(arm, q0).tips[target.link]
-    bx, by = arm.base
-    if math.hypot(tip[0] - bx, tip[1] - by) < 1e-12:
+def _settle(geo: Geometry, targets: tuple[Target, ...], settings: SolverSettings,
+            holds: Sequence[int], q: np.ndarray, err: float, path: np.ndarray,
+            rounds: int = SETTLE_ROUNDS) -> tuple[np.ndarray, float, np.ndarray, int]:
+    """Come to rest against the obstacle: a run ends at its first zero step (a step the true
+    distances refused, say) or its last iteration while the tip may still glide along the
+    obstacle toward the best touch; run again until a run moves the tip by less than 10 µm."""
+    arm = geo.arm
+    spent = 0
+    for _ in range(rounds):
+        run = local_solve(geo, q, targets, settings, holds, record_path=True)
+        assert run.path is not None
+        spent += run.iterations
+        if not run.iterations or run.error > err + 1e-6:
+            break
+        moved = float(np.max(np.linalg.norm(forward(arm, run.q).tips - forward(arm, q).tips,
+                                            axis=1)))
+        q, err, path = run.q, run.error, np.vstack([path, run.path[1:]])
+        if moved < 1e-5:
+            break
+    return q, err, path, spent
+
+
+class _Found(NamedTuple):
+    status: str
+    q: np.ndarray
+    error: float
+    path: np.ndarray | None
+    iterations: int
+    free_reached: int
+
+
+def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
+            settings: SolverSettings, plan_it: bool, local_error: float,
+            holds: Sequence[int], budget: Budget) -> _Found:
+    """The planner with the full budget for a target that may be reachable; for one that is
+    not (out of reach, inside an obstacle), the best collision-free pose the arm can get to:
+    a plan toward the nearest free point, and a global search of the free space whose resting
+    poses are connected to the start, nearest first."""
+    arm = geo.arm
+
+    def make(seed: np.ndarray, s: SolverSettings) -> IKRun:
+        return local_solve(geo, seed, targets, s, holds)
+
+    space = Space(geo, settings.margin, start, planning.holds_of(targets))
+    rng = np.random.default_rng(settings.seed + 1)
+    if plan_it:
+        found = planning.plan(arm, start, targets, geo.obstacles, settings, make, budget)
+        if found.status == "reached" and found.path is not None:
+            return _Found("reached", found.q, found.error, found.path, found.iterations,
+                          found.free_reached)
+        # a collision-free solution was found, just no way to it: reachable, so blocked
+        best = _Found("blocked", found.q, found.error, None, found.iterations,
+                      found.free_reached + found.goals)
+        if found.q.size and found.error < local_error - 1e-3:
+            way = planning.rrt_connect(space, start, [found.q], rng, budget,
+                                       settings.plan_nodes // CONNECT_SHARE)
+            if way is not None:
+                best = best._replace(path=planning.shortcut(space, way, rng))
+        return best
+    best = _Found("blocked", np.empty(0), math.inf, None, 0, 0)
+    iters = 0
+    nearest = _nearest_free_target(arm, targets, geo.obstacles, settings)
+    if nearest is not None:  # plan to the nearest free point, then press on to the target
+        quick = Budget(settings.plan_nodes // SURROGATE_SHARE, budget.deadline)
+        found = planning.plan(arm, start, nearest, geo.obstacles, settings,
+                              lambda seed, s: local_solve(geo, seed, nearest, s), quick)
+        budget.cut_short = budget.cut_short or quick.cut_short
+        iters += found.iterations
+        if found.status == "reached" and found.path is not None:
+            polish = local_solve(geo, found.q, targets, settings, holds, record_path=True)
+            assert polish.path is not None
+            iters += polish.iterations
+            best = _Found("blocked", polish.q, polish.error,
+                          np.vstack([found.path, polish.path[1:]]), 0, found.free_reached)
+    poses, spent = planning.nearest_free_poses(space, targets, settings, rng, make)
+    iters += spent
+    for err, candidate in poses[:CANDIDATES]:
+        if err >= min(local_error, best.error) - 1e-3 or budget.exhausted:
+            break
+        way = planning.rrt_connect(space, start, [candidate], rng, budget,
+                                   settings.plan_nodes // CONNECT_SHARE)
+        if way is not None:
+            best = _Found("blocked", candidate, err, planning.shortcut(space, way, rng), 0,
+                          best.free_reached)
+            break
+    return best._replace(iterations=iters)
+
+
+def _nearest_free_target(arm: Arm, targets: tuple[Target, ...],
+                         obstacles: tuple[Obstacle, ...],
+                         settings: SolverSettings) -> tuple[Target, ...] | None:
+    """For one position target out of reach or inside an obstacle, the nearest point the tip
+    could touch: on the reach circle toward it, or just outside the obstacle (the margin, the
+    link's radius and SURROGATE_GAP out); None when that point is itself blocked or there are
+    several targets. The best collision-free pose is near there, not where the local solve
+    stopped."""
+    if len(targets) != 1 or targets[0].position is None or targets[0].orientation is not None:
         return None
-    turn = wrap_angle(math.atan2(target.position[1] - by, target.position[0] - bx)
-                      - math.atan2(tip[1] - by, tip[0] - bx))
-    root = root_of(arm, target.link)
-    seed = q0.copy()
-    seed[root] = min(max(q0[root] + turn, arm.lower[root]), arm.upper[root])
-    if abs(seed[root] - q0[root]) < 1e-9:
+    t = targets[0]
+    p = np.array(t.position, dtype=float)
+    base = arm.base_xy
+    reach = arm.link_reach[t.link]
+    if distance_bound(arm, t) > settings.tolerance:
+        p = base + (p - base) * ((reach - SURROGATE_INSET) / np.linalg.norm(p - base))
+    offset = settings.margin + arm.radii[t.link] + SURROGATE_GAP
+    for ob in obstacles:
+        if point_clearance(p, (ob,)) >= offset:
+            continue
+        if isinstance(ob, Circle):
+            c, r = np.array(ob.center), ob.radius
+        elif isinstance(ob, HalfPlane):
+            n = np.array(ob.normal)
+            p = p + n * (offset - float((p - np.array(ob.point)) @ n))
+            continue
+        else:
+            c, r = np.array(_closest_on_segment(*ob.start, *ob.end, *p)), ob.radius
+        away = p - c
+        norm = float(np.linalg.norm(away))
+        away = away / norm if norm > 1e-9 else (base - c) / max(np.linalg.norm(base - c), 1e-9)
+        p = c + away * (r + offset)
+    if point_clearance(p, obstacles) < offset - 1e-6 or np.linalg.norm(p - base) > reach:
         return None
-    return seed
+    return (Target(t.link, (float(p[0]), float(p[1]))),)
+
+
+def _solve_moving(problem: Problem, targets: tuple[Target, ...], holds: tuple[int, ...],
+                  path: bool) -> Result:
+    """Obstacles with a velocity: iteration k happens at t = k·FRAME_TIME, each solved against
+    the obstacles where they will be one frame later; no planner (its paths assume a still
+    world). min_clearance is measured against the obstacles at each iterate's own time."""
+    arm, settings = problem.arm, problem.solver
+    obstacles = tuple(problem.obstacles)
+    q = np.asarray(problem.start, dtype=float)
+    qs = [q]
+    clear = clearance_at(geometry(arm, obstacles), q)
+    err = planning.error_at(arm, q, targets)
+    k = 0
+    while k < settings.max_iterations and err > settings.tolerance:
+        nxt = geometry(arm, moved_all(obstacles, (k + 1) * FRAME_TIME))
+        clear = min(clear, clearance_at(nxt, q))
+        q = ik_step(arm, q, targets, settings, step_filter=filter_for(nxt, settings, holds))
+        err = planning.error_at(arm, q, targets)
+        k += 1
+        qs.append(q)
+        clear = min(clear, clearance_at(nxt, q))
+    if err <= settings.tolerance:
+        status = "reached"
+    else:
+        free = solve_free(arm, np.asarray(problem.start, dtype=float), targets, settings)
+        status = "blocked" if free.status == "reached" else "unreachable"
+    return Result(status, q, err, k, float(clear) if math.isfinite(clear) else None, 0.0,
+                  np.array(qs) if path else None)

@@ -168,8 +168,8 @@ def test_a_filter_that_refuses_to_move_brings_the_arm_to_rest() -> None:
 def test_solve_reports_the_design_json_fields() -> None:
     p = Problem(LIMITED, (0.3, 0.3, 0.3), (Target(2, (0.1, 0.15)),), name="p")
     out = solve(p, path=True).to_json()
-    assert set(out) == {"name", "status", "q", "error", "iterations", "min_clearance",
-                        "time_ms", "path"}
+    assert set(out) == {"name", "status", "q", "error", "orientation_error", "iterations",
+                        "min_clearance", "time_ms", "cut_short", "path"}
     assert out["status"] == "reached" and out["min_clearance"] is None
     assert out["path"][0] == [0.3, 0.3, 0.3] and out["path"][-1] == out["q"]
     assert "path" not in solve(p).to_json()

@@ -9,7 +9,7 @@ from armctl.kinematics.clearance import geometry, min_clearance, path_clearance
 from armctl.kinematics.fk import forward
 from armctl.kinematics.model import Arm
 from armctl.kinematics.obstacles import Circle, HalfPlane, Segment
-from armctl.kinematics.planning import edge_free, plan, rrt_connect, shortcut
+from armctl.kinematics.planning import Budget, Space, edge_free, plan, rrt_connect, shortcut
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.solve import Problem, solve
 from armctl.kinematics.targets import Target
@@ -48,7 +48,7 @@ def test_the_same_target_without_the_planner_stalls_against_the_wall():
 def test_rrt_connect_returns_a_straight_line_when_one_is_free():
     geo = geometry(ARM, (Circle((-0.3, -0.3), 0.02),))
     a, b = np.zeros(4), np.array([0.5, 0.2, -0.3, 0.1])
-    path = rrt_connect(geo, a, [b], 0.01, np.random.default_rng(0), deadline=float("inf"))
+    path = rrt_connect(Space(geo, 0.01, a), a, [b], np.random.default_rng(0), Budget(100))
     assert path is not None and len(path) == 2
 
 
@@ -62,18 +62,18 @@ def test_shortcut_keeps_the_ends_and_every_edge_free():
     # The detour itself is free, so the shortcut has something to remove.
     assert edge_free(geo, zigzag[0], zigzag[1], S.margin)
     assert edge_free(geo, zigzag[1], zigzag[2], S.margin)
-    short = shortcut(geo, zigzag, S.margin, rng)
+    short = shortcut(Space(geo, S.margin, start), zigzag, rng)
     assert np.allclose(short[0], zigzag[0]) and np.allclose(short[-1], zigzag[-1])
     assert len(short) < len(zigzag)
     assert all(edge_free(geo, a, b, S.margin) for a, b in zip(short[:-1], short[1:],
                                                              strict=True))
 
 
-def test_no_collision_free_solution_ends_blocked_within_the_budget():
+def test_no_collision_free_solution_ends_blocked_within_the_node_budget():
     ring = tuple(Circle((0.30 + 0.05 * np.cos(a), 0.05 * np.sin(a)), 0.03)
                  for a in np.linspace(0, 2 * np.pi, 8, endpoint=False))  # a cage round it
     p = plan(ARM, np.array([1.5, 0.5, 0.5, 0.5]), (Target(3, (0.30, 0.0)),), ring,
-             SolverSettings(margin=0.01, plan_time=0.3),
+             SolverSettings(margin=0.01, plan_nodes=300),
              make(geometry(ARM, ring), (Target(3, (0.30, 0.0)),)))
     assert p.status == "blocked" and p.path is None
     assert min_clearance(ARM, p.q, ring) >= 0.01 - 1e-9  # its best pose is collision-free
@@ -87,9 +87,9 @@ def test_planned_goals_are_collision_free_and_reach_the_target():
     assert min_clearance(ARM, p.q, obstacles) >= S.margin
 
 
-def test_a_tree_plans_with_the_locked_branch_pinned():
-    """When the local solve stalls, the planner searches only the joints that cannot move the
-    locked tip, so the tip stays put along the whole planned path."""
+def test_a_tree_plans_on_the_manifold_of_its_locked_tip():
+    """When the local solve stalls, the planner searches the poses that keep the locked tip
+    home, so it stays put along the whole planned path, between waypoints too."""
     from armctl.bench import scenes
 
     sc = scenes.generate("tree", 40, seed=0)[39]  # local solve stalls on this one
