@@ -5,10 +5,12 @@ within 1 mm, status reached, no collision), the collision rate (any link capsule
 obstacle anywhere on the returned path, checked by the conservative edge walk at 0.2 mm), the
 median minimum clearance, the median time per iteration and per solve. Impossible scenes also
 report whether the status is right (blocked inside a circle, unreachable beyond reach), whether
-the final error is within 5 mm of the best collision-free pose found by 24 restarts that the arm
-can get to from its start (a planned collision-free path), and whether the arm is at rest; tree
-scenes the largest drift of the locked tip along the path. Moving scenes are drags: the target
-moves over 100 frames of 10 ms while the circles move toward the arm.
+the final error is within 5 mm of the best collision-free pose that an independent global search
+finds (`independent_best`: uniform samples, pattern-search refinement under the clearance
+constraint) and the arm can get to from its start (a planned collision-free path), and whether
+the arm is at rest; tree and held scenes the largest drift of the locked tip along the path
+(checked at 20 points of every straight segment, as the robot would follow it). Moving scenes
+are drags: the target moves over 100 frames of 10 ms while the circles move toward the arm.
 Finally a micro-benchmark times one `constraint` iteration (8 links, 4 circles) in isolation.
 """
 
@@ -26,20 +28,22 @@ import numpy as np
 from armctl.bench import scenes as scene_gen
 from armctl.errors import InputError
 from armctl.kinematics.avoidance import filter_for, make_step_filter
-from armctl.kinematics.clearance import geometry, moved_all, path_clearance
+from armctl.kinematics.clearance import clearance_at, geometry, moved_all, path_clearance
 from armctl.kinematics.fk import forward
 from armctl.kinematics.ik.loop import ik_step
 from armctl.kinematics.obstacles import Obstacle
-from armctl.kinematics.planning import drag
+from armctl.kinematics.planning import Budget, Space, drag, rrt_connect
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.solve import Problem, solve
 from armctl.kinematics.targets import Target, resolve_holds
 
 MODES: tuple[str, ...] = ("constraint", "nullspace", "none")
 DEFAULT_COUNTS = {"open": 60, "squeeze": 60, "trap": 80, "impossible": 40, "tree": 40,
-                  "moving": 30}
+                  "held": 30, "moving": 30}
 REACH_TOL = 1e-3
-BEST_RESTARTS = 24
+INDEPENDENT_SAMPLES = 3000  # uniform samples of the independent nearest-pose search
+INDEPENDENT_STARTS = 12  # of which the nearest feasible are refined by pattern search
+CONNECT_NODES = 20000  # RRT-Connect budget to certify that a better pose is reachable
 
 
 def settings_for(mode: str) -> SolverSettings:
@@ -68,35 +72,62 @@ def _drift(scene: scene_gen.Scene, path: np.ndarray) -> float:
     return worst
 
 
+def independent_best(scene: scene_gen.Scene, margin: float, seed: int,
+                     samples: int = INDEPENDENT_SAMPLES,
+                     starts: int = INDEPENDENT_STARTS) -> list[tuple[float, np.ndarray]]:
+    """The best collision-free poses for the scene's target found by a global search written
+    apart from the solver's (it shares only FK and the clearance function): uniform samples
+    over the joint limits, the `starts` nearest feasible ones refined by a derivative-free
+    pattern search (the joint axes and random directions, steps halved from 0.2 rad to 1e-4 rad)
+    that accepts only moves keeping every clearance >= margin. (error, q), nearest first."""
+    arm = scene.arm
+    geo = geometry(arm, scene.obstacles)
+    rng = np.random.default_rng([seed, 477])
+    link = scene.targets[0].link
+    goal = np.asarray(scene.targets[0].position)
+
+    def err(q: np.ndarray) -> float:
+        return float(np.linalg.norm(forward(arm, q).tips[link] - goal))
+
+    qs = rng.uniform(arm.lower, arm.upper, (samples, arm.n))
+    feasible = [(err(q), q) for q in qs if clearance_at(geo, q) >= margin]
+    feasible.sort(key=lambda item: item[0])
+    out = []
+    for e, q in feasible[:starts]:
+        step = 0.2
+        while step > 1e-4:
+            dirs = np.vstack([np.eye(arm.n), rng.normal(size=(2 * arm.n, arm.n))])
+            dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+            moved = False
+            for d in np.vstack([dirs, -dirs]):
+                trial = np.clip(q + step * d, arm.lower, arm.upper)
+                te = err(trial)
+                if te < e - 1e-9 and clearance_at(geo, trial) >= margin:
+                    q, e, moved = trial, te, True
+            if not moved:
+                step /= 2
+        out.append((e, q))
+    out.sort(key=lambda item: item[0])
+    return out
+
+
 def _best_free_error(scene: scene_gen.Scene, settings: SolverSettings, seed: int,
                      floor: float) -> float:
-    """The least target error of collision-free poses the arm can get to: many restarts, each
-    resting pose better than `floor` (the solver's own answer) checked for a collision-free
-    path from the start (RRT-Connect, 1 s); a pose in another connected component of the free
-    space (a circle the arm cannot swing past) does not count."""
-    from armctl.kinematics.avoidance import local_solve
-    from armctl.kinematics.clearance import clearance_at
-    from armctl.kinematics.planning import rrt_connect
-
-    rng = np.random.default_rng(seed)
+    """The least target error of a collision-free pose the arm can get to, by the independent
+    search: its poses better than the solver's answer (`floor`) by more than 5 mm are checked,
+    nearest first, for a collision-free path from the start (RRT-Connect, 20,000 nodes); a pose
+    in another connected part of the free space (a circle the arm cannot swing past) does not
+    count."""
     geo = geometry(scene.arm, scene.obstacles)
     start = np.asarray(scene.start)
-    rest: list[tuple[float, np.ndarray]] = []
-    for _ in range(BEST_RESTARTS):
-        q = rng.uniform(-scene_gen.LIMIT, scene_gen.LIMIT, scene.arm.n)
-        if clearance_at(geo, q) < settings.margin:
-            continue
-        run = local_solve(geo, q, scene.targets, settings)
-        rest.append((run.error, run.q))
-    best = floor
-    for err, q in sorted(rest, key=lambda item: item[0]):
-        if err >= best - 5e-3:
-            break  # nothing left that could beat the solver by more than 5 mm
-        path = rrt_connect(geo, start, [q], settings.margin, rng, time.perf_counter() + 1.0)
-        if path is not None:
-            best = err
+    space = Space(geo, settings.margin, start)
+    rng = np.random.default_rng(seed)
+    for e, q in independent_best(scene, settings.margin, seed):
+        if e >= floor - 5e-3:
             break
-    return best
+        if rrt_connect(space, start, [q], rng, Budget(CONNECT_NODES)) is not None:
+            return e
+    return floor
 
 
 def _at_rest(scene: scene_gen.Scene, q: np.ndarray, settings: SolverSettings) -> bool:
@@ -132,7 +163,7 @@ def run_scene(scene: scene_gen.Scene, mode: str) -> dict:
     }
     row["reached"] = (result.status == "reached" and result.error <= REACH_TOL
                       and not row["collided"])
-    if scene.cls == "tree":
+    if scene.cls in ("tree", "held"):
         row["drift"] = _drift(scene, path)
     if scene.cls == "impossible":
         target = scene.targets[0].position
@@ -307,7 +338,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--seed", type=int, default=0, help="scene generator seed (default 0)")
     p.add_argument("--scale", type=float, default=1.0,
-                   help="multiply every class's scene count (default 1: 310 scenes)")
+                   help="multiply every class's scene count (default 1: 340 scenes)")
     p.add_argument("--classes", nargs="+", choices=scene_gen.CLASSES, help="only these classes")
     p.add_argument("--modes", nargs="+", choices=MODES, help="only these avoidance modes")
     p.set_defaults(func=handler)

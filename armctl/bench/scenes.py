@@ -11,6 +11,10 @@ Classes (3–8 links, 1–4 circles, every scene collision-free at its start):
 - impossible: the target inside a circle, or beyond the arm's reach.
 - tree:       a trunk with two branches; one branch tip is locked (hold), the other must reach
               a target that its own branch reaches by a certified collision-free motion.
+- held:       7–8 links, two branches off link 1: one branch tip held, the other dragged among 3
+              circles to a target that a certified collision-free motion reaches while the held
+              tip stays home (the trunk turns too, the held branch compensating: a motion on
+              the hold's manifold, checked densely between its waypoints).
 - moving:     an open scene whose circles move toward the arm at 5–10 cm/s while the target is
               dragged there over 100 frames of 10 ms.
 Each certificate is checked with the same conservative edge walk the planner uses.
@@ -28,10 +32,11 @@ from armctl.kinematics.fk import forward
 from armctl.kinematics.ik.loop import iterate
 from armctl.kinematics.model import BASE, Arm, Link
 from armctl.kinematics.obstacles import Circle, Obstacle
+from armctl.kinematics.planning import Budget, Space
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import Target
 
-CLASSES: tuple[str, ...] = ("open", "squeeze", "trap", "impossible", "tree", "moving")
+CLASSES: tuple[str, ...] = ("open", "squeeze", "trap", "impossible", "tree", "held", "moving")
 LIMIT = 2.6  # rad, every joint
 RADIUS = 0.005  # m, every link's capsule radius
 REACH = 0.40  # m, every arm's stretched length
@@ -277,6 +282,74 @@ def make_tree(rng: np.random.Generator, n: int, k: int) -> tuple | None:
     return arm, start, targets, tuple(obs)
 
 
+def held_arm(rng: np.random.Generator, n: int) -> Arm:
+    """Link 1 a trunk; two branches off its tip: `held` (3 links) and `drag` (the rest)."""
+    w = rng.uniform(0.7, 1.3, n)
+    held_n = 3
+    drag_n = n - 1 - held_n
+    lengths = w / (w[0] + max(w[1:1 + held_n].sum(), w[1 + held_n:].sum())) * REACH
+    links = [Link("trunk", float(lengths[0]), BASE, -LIMIT, LIMIT, RADIUS)]
+    for side, count, first in (("held", held_n, 1), ("drag", drag_n, 1 + held_n)):
+        for j in range(count):
+            parent = 0 if j == 0 else len(links) - 1
+            links.append(Link(f"{side}{j + 1}", float(lengths[first + j]), parent, -LIMIT,
+                              LIMIT, RADIUS))
+    return Arm(tuple(links))
+
+
+def make_held(rng: np.random.Generator, n: int, k: int) -> tuple | None:
+    """A held-tip tree among 3 circles, certified: the motion on the hold's manifold from the
+    start to a goal pose (projected steps, every edge checked for clearance and drift) is
+    collision-free with 1 mm to spare; the first circle sits on a link of the plain DLS path
+    (so the plain motion would hit it), the second beside the target, the third anywhere."""
+    n, k = int(rng.integers(7, 9)), 3
+    arm = held_arm(rng, n)
+    start = _free_pose(rng, arm, (), 3 * MARGIN)
+    if start is None:
+        return None
+    held_tip = 3
+    drag_tip = arm.n - 1
+    home = forward(arm, start).tips[held_tip]
+    holds = ((held_tip, (float(home[0]), float(home[1]))),)
+    bare = Space(geometry(arm, ()), 3 * MARGIN, start, holds)
+    goal = bare.project(np.clip(start + rng.uniform(-2.0, 2.0, arm.n), -LIMIT, LIMIT))
+    if goal is None or clearance_at(bare.geo, goal) < 3 * MARGIN:
+        return None
+    tip = forward(arm, goal).tips[drag_tip]
+    if np.linalg.norm(tip - forward(arm, start).tips[drag_tip]) < 0.05:
+        return None
+    targets = (Target(drag_tip, (float(tip[0]), float(tip[1]))), Target(held_tip, None))
+    way = bare.connect(start, goal, Budget(2000))
+    if way is None:
+        return None
+    way = [start, *way]
+    plain = _plain_path(arm, start, targets)
+    obs: list[Obstacle] = []
+    for _ in range(60 * k):
+        if len(obs) == k:
+            break
+        if not obs:
+            q = plain[rng.integers(len(plain) // 4, max(len(plain) // 4 + 1, 3 * len(plain) // 4))]
+            pose = forward(arm, q)
+            i = int(rng.integers(4, arm.n))  # a link of the dragged branch
+            p = pose.starts[i] + rng.uniform(0.3, 1.0) * (pose.tips[i] - pose.starts[i])
+            c = Circle((float(p[0]), float(p[1])), float(rng.uniform(0.012, 0.03)))
+        elif len(obs) == 1:  # one beside the target
+            ang = rng.uniform(-math.pi, math.pi)
+            r = float(rng.uniform(0.015, 0.03))
+            d = r + rng.uniform(0.03, 0.06)
+            c = Circle((float(tip[0] + d * math.cos(ang)), float(tip[1] + d * math.sin(ang))), r)
+        else:
+            c = _random_circle(rng)
+        if math.hypot(c.center[0] - tip[0], c.center[1] - tip[1]) < c.radius + 0.03:
+            continue
+        if _line_free(arm, (*obs, c), way, MARGIN + 1e-3):
+            obs.append(c)
+    if len(obs) < k:
+        return None
+    return arm, start, targets, tuple(obs)
+
+
 def make_moving(rng: np.random.Generator, n: int, k: int) -> tuple | None:
     scene = make_open(rng, n, k)
     if scene is None:
@@ -301,7 +374,7 @@ def _make(cls: str, rng: np.random.Generator, n: int, k: int, notch: bool) -> tu
     if cls == "trap":
         return make_trap(rng, n, k, notch)
     makers = {"open": make_open, "squeeze": make_squeeze, "impossible": make_impossible,
-              "tree": make_tree, "moving": make_moving}
+              "tree": make_tree, "held": make_held, "moving": make_moving}
     return makers[cls](rng, n, k)
 
 

@@ -144,9 +144,9 @@ class Space:
         self.home = np.array([xy for _, xy in holds], dtype=float).reshape(-1, 2)
         self.step = HELD_STEP if len(self.links) else RRT_STEP
         self.relaxed = clearance_at(geo, start) < margin
-        # per joint, how far from it a held tip can be: bounds the tip's motion along an edge
-        self._lever = (np.array([float(arm.link_reach[link]) for link in self.links])
-                       if len(self.links) else np.empty(0))
+        # per held tip: the joints that move it, and how far from any of them it can be
+        self._lever = [float(arm.link_reach[link]) for link in self.links]
+        self._moves = [arm.ancestors[link] for link in self.links]
 
     @property
     def held(self) -> bool:
@@ -183,24 +183,31 @@ class Space:
 
     def edge_ok(self, a: np.ndarray, b: np.ndarray) -> bool:
         """The straight motion a -> b stays free (see the class) and keeps every held tip
-        within HOLD_DRIFT of home at every point, not only at the ends: between two checked
-        points a tip moves at most lever·|Δq|, so checks at that spacing bound it."""
+        within HOLD_DRIFT of home at every point of it, not only at its ends (`_hold_ok`)."""
         floor = self.margin
         if self.relaxed:
             floor = min(floor, clearance_at(self.geo, a) - 1e-12)
         if segment_clearance(self.geo, a, b, floor=floor, resolution=EDGE_RESOLUTION,
                              stop_below=floor - 1e-12) < floor - 1e-12:
             return False
-        if not self.held:
+        return not self.held or self._hold_ok(a, b, self.drift(a), self.drift(b), 0)
+
+    def _hold_ok(self, a: np.ndarray, b: np.ndarray, da: float, db: float, depth: int) -> bool:
+        """Every held tip stays within HOLD_DRIFT along a -> b. Along a straight joint motion
+        a tip's second derivative is at most lever·(Σ|Δq_j|)² over the joints that move it
+        (each ∂²p/∂q_j∂q_k is a lever arm, at most the chain's length to the tip), so it is at
+        most that over 8 from the chord of its ends; bisect until the bound proves it."""
+        d = np.abs(b - a)
+        bend = max(float(lever * (d[moves].sum()) ** 2 / 8.0)
+                   for lever, moves in zip(self._lever, self._moves, strict=True))
+        if max(da, db) + bend <= HOLD_DRIFT:
             return True
-        d = b - a
-        sweep = float(np.max(self._lever)) * float(np.sum(np.abs(d)))
-        slack = HOLD_DRIFT - max(self.drift(a), self.drift(b))
-        if slack <= 0:
+        if depth >= 16:
             return False
-        pieces = max(1, math.ceil(sweep / slack))  # between checks a tip moves < slack / 2
-        return all(self.drift(a + s * d) <= HOLD_DRIFT - sweep / pieces / 2
-                   for s in np.arange(1, pieces) / pieces)
+        m = 0.5 * (a + b)
+        dm = self.drift(m)
+        return dm <= HOLD_DRIFT and self._hold_ok(a, m, da, dm, depth + 1) \
+            and self._hold_ok(m, b, dm, db, depth + 1)
 
     def steer(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
         """One step from a toward b, at most `step` long, on the manifold."""
@@ -361,40 +368,69 @@ def _connect(tree: _Tree, q: np.ndarray, space: Space, budget: Budget) -> tuple[
     return status, i
 
 
+class BiRRT:
+    """RRT-Connect (Kuffner & LaValle 2000): a tree from the start and one rooted at every
+    goal; each extension of one tree is followed by a greedy CONNECT of the other toward the
+    new node. Kept across rounds: goals found later become new roots, no work is thrown away."""
+
+    def __init__(self, space: Space, start: np.ndarray, rng: np.random.Generator) -> None:
+        self.space, self.start, self.rng = space, start, rng
+        self.a: _Tree = _Tree(space.arm.n, [start])
+        self.b: _Tree | None = None
+        self.a_is_start = True
+
+    def add_goals(self, goals: Sequence[np.ndarray], budget: Budget) -> np.ndarray | None:
+        """Root the goal tree at `goals`; a goal that a direct (manifold-following) motion
+        reaches from the start gives the path at once: nothing beats it."""
+        for g in goals:
+            direct = self.space.connect(self.start, g, budget)
+            if direct is not None:
+                return np.array([self.start, *direct])
+        for g in goals:
+            if self.b is None:
+                self.b = _Tree(self.space.arm.n, [g])
+            else:
+                goal_tree = self.b if self.a_is_start else self.a
+                goal_tree.add(np.array(g, copy=True), -1)
+        return None
+
+    def grow(self, budget: Budget, max_nodes: int | None = None) -> np.ndarray | None:
+        """Grow until the trees meet (the path from start to a goal) or `max_nodes` of the
+        budget (all that is left by default) are spent."""
+        if self.b is None:
+            return None
+        allowed = budget.left if max_nodes is None else min(max_nodes, budget.left)
+        mine = Budget(allowed, budget.deadline)
+        try:
+            while not mine.exhausted:
+                sample = self.space.sample(self.rng)
+                if sample is None:
+                    mine.spend()
+                    continue
+                status, i = _extend(self.a, sample, self.space, mine)
+                if status != _TRAPPED:
+                    status, j = _connect(self.b, self.a.nodes[i], self.space, mine)
+                    if status == _REACHED:
+                        left, right = self.a.branch(i), self.b.branch(j)
+                        if not self.a_is_start:
+                            left, right = right, left
+                        return np.array(left[::-1] + right[1:])
+                self.a, self.b = self.b, self.a
+                self.a_is_start = not self.a_is_start
+            return None
+        finally:
+            budget.left -= allowed - max(0, mine.left)
+            budget.cut_short = budget.cut_short or mine.cut_short
+
+
 def rrt_connect(space: Space, start: np.ndarray, goals: Sequence[np.ndarray],
                 rng: np.random.Generator, budget: Budget,
                 max_nodes: int | None = None) -> np.ndarray | None:
-    """RRT-Connect (Kuffner & LaValle 2000): grow a tree from each end, each extension followed
-    by a greedy CONNECT of the other tree toward the new node. Goals are all roots of one tree.
-    Spends at most `max_nodes` of the budget (all that is left by default)."""
-    for g in goals:  # a straight (manifold-following) line is the best path there is
-        direct = space.connect(start, g, budget)
-        if direct is not None:
-            return np.array([start, *direct])
-    allowed = budget.left if max_nodes is None else min(max_nodes, budget.left)
-    mine = Budget(allowed, budget.deadline)
-    a, b = _Tree(space.arm.n, [start]), _Tree(space.arm.n, list(goals))
-    a_is_start = True
-    try:
-        while not mine.exhausted:
-            sample = space.sample(rng)
-            if sample is None:
-                mine.spend()
-                continue
-            status, i = _extend(a, sample, space, mine)
-            if status != _TRAPPED:
-                status, j = _connect(b, a.nodes[i], space, mine)
-                if status == _REACHED:
-                    left, right = a.branch(i), b.branch(j)
-                    if not a_is_start:
-                        left, right = right, left
-                    return np.array(left[::-1] + right[1:])
-            a, b = b, a
-            a_is_start = not a_is_start
-        return None
-    finally:
-        budget.left -= allowed - max(0, mine.left)
-        budget.cut_short = budget.cut_short or mine.cut_short
+    """A path from start to any of `goals` by RRT-Connect (`BiRRT`), or None within
+    `max_nodes` of the budget."""
+    search = BiRRT(space, start, rng)
+    direct = search.add_goals(goals, budget)
+    return direct if direct is not None else search.grow(budget, max_nodes)
 
 
 def _length(path: Sequence[np.ndarray]) -> float:
@@ -403,20 +439,43 @@ def _length(path: Sequence[np.ndarray]) -> float:
 
 def shortcut(space: Space, path: np.ndarray, rng: np.random.Generator,
              tries: int = SHORTCUT_TRIES) -> np.ndarray:
-    """Random shortcutting: replace the stretch between two waypoints by a direct motion (on
-    the manifold with holds) when that motion is free and shorter; the ends never move."""
+    """Random shortcutting: replace the stretch between two waypoints by a straight edge when
+    that edge is free; the ends never move. On a hold's manifold, whose paths are many short
+    steps, drop the waypoints that a checked straight edge can skip instead (`thin`)."""
+    if space.held:
+        return thin(space, path)
     pts = list(path)
-    budget = Budget(tries * (1 if not space.held else 64))
     for _ in range(tries):
-        if len(pts) <= 2 or budget.exhausted:
+        if len(pts) <= 2:
             break
         i, j = sorted(rng.choice(len(pts), size=2, replace=False))
         if j - i < 2:
             continue
-        direct = space.connect(pts[i], pts[j], budget)
-        if direct is not None and _length([pts[i], *direct]) < _length(pts[i:j + 1]) - 1e-9:
-            pts = pts[:i + 1] + direct + pts[j + 1:]
+        if space.edge_ok(pts[i], pts[j]):
+            pts = pts[:i + 1] + pts[j:]
     return np.array(pts)
+
+
+def thin(space: Space, path: np.ndarray) -> np.ndarray:
+    """From each kept waypoint, jump to the farthest later one that a checked straight edge
+    reaches (galloping, then bisection: O(n log n) edge checks); the ends never move."""
+    pts = list(path)
+    out, i = [pts[0]], 0
+    while i < len(pts) - 1:
+        good, step = i + 1, 1
+        while good + step < len(pts) and space.edge_ok(pts[i], pts[good + step]):
+            good += step
+            step *= 2
+        bad = min(good + step, len(pts))
+        while bad - good > 1:
+            mid = (good + bad) // 2
+            if space.edge_ok(pts[i], pts[mid]):
+                good = mid
+            else:
+                bad = mid
+        out.append(pts[good])
+        i = good
+    return np.array(out)
 
 
 def holds_of(targets: Sequence[Target]) -> tuple[tuple[int, tuple[float, float]], ...]:
@@ -440,6 +499,16 @@ def plan(arm: Arm, start: np.ndarray, targets: Sequence[Target],
     goals: list[np.ndarray] = []
     best_q, best_err = np.empty(0), math.inf
     share = max(1, settings.plan_nodes // PLAN_ROUNDS)
+    # the plain solve from the start is the solution nearest it: the first goal to try
+    near = solve_free(arm, start, targets, settings)
+    iters += near.iterations
+    free_reached += near.status == "reached"
+    if near.status == "reached" and clearance_at(geo, near.q) >= settings.margin + GOAL_MARGIN \
+            and space.drift(near.q) <= settings.tolerance:
+        goals.append(near.q)
+        best_q, best_err = near.q, near.error
+    search = BiRRT(space, start, rng)
+    fresh = list(goals)
     for _ in range(PLAN_ROUNDS):
         if budget.exhausted:
             break
@@ -450,12 +519,15 @@ def plan(arm: Arm, start: np.ndarray, targets: Sequence[Target],
         if found.best_error < best_err:
             best_q, best_err = found.best_q, found.best_error
         goals.extend(found.goals)
-        if goals:
-            path = rrt_connect(space, start, goals, rng, budget, share)
-            if path is not None:
-                path = shortcut(space, path, rng)
-                err = error_at(arm, path[-1], targets)
-                return Plan("reached", path[-1], err, path, len(goals), iters, free_reached)
+        fresh.extend(found.goals)
+        path = search.add_goals(fresh, budget)
+        fresh = []
+        if path is None:
+            path = search.grow(budget, share)
+        if path is not None:
+            path = shortcut(space, path, rng)
+            err = error_at(arm, path[-1], targets)
+            return Plan("reached", path[-1], err, path, len(goals), iters, free_reached)
     if best_q.size == 0:
         best_q, best_err = start, error_at(arm, start, targets)
     return Plan("blocked", best_q, best_err, None, len(goals), iters, free_reached)

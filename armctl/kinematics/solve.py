@@ -68,7 +68,7 @@ does not put out of reach: one solve costs microseconds in the kernel, and on th
 FRAME_TIME = 0.01  # s per iteration when a problem's obstacles move (a 100 Hz control loop)
 SETTLE_ROUNDS = 10  # restarts of the local run that let a blocked arm finish settling
 SURROGATE_SHARE = 4  # the plan toward the nearest free point gets plan_nodes / this
-CONNECT_SHARE = 8  # each candidate resting pose gets plan_nodes / this to be connected
+CONNECT_SHARE = 2  # each candidate resting pose gets plan_nodes / this to be connected
 CANDIDATES = 6  # resting poses of an impossible target tried for a path, nearest first
 SURROGATE_INSET = 5e-3  # m inside the reach circle: a fully stretched arm is singular
 SURROGATE_GAP = 4e-3  # m beyond margin + link radius: clear of the planner's goal margin and the
