@@ -20,8 +20,8 @@ __version__ = "0.1.0"
 _LAZY = {
     "BatchResult": "armctl.kinematics.ik.batch",
     "solve_batch": "armctl.kinematics.ik.batch",
-    "Problem": "armctl.kinematics.solve",
-    "Result": "armctl.kinematics.solve",
+    "Problem": "armctl.kinematics.records",
+    "Result": "armctl.kinematics.records",
     "solve": "armctl.kinematics.solve",
     "load_problems": "armctl.problem",
 }
