@@ -77,7 +77,7 @@ def test_a_cold_jit_cache_gives_the_warm_answer(tmp_path: Path) -> None:
 
     file = ROOT / "config" / "problems" / "avoid_around.yaml"
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
-    out = subprocess.run([sys.executable, "-m", "armctl", "solve", str(file), "--json",
+    out = subprocess.run([sys.executable, "-m", "armctl.cli", "solve", str(file), "--json",
                           "--path"], env=env, capture_output=True, text=True, check=False)
     assert out.returncode == 0, out.stderr
     from armctl.problem import load_problems
