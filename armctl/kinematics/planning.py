@@ -59,8 +59,8 @@ PROJECT_TOL = 1e-7  # m: a projected pose's held tips are this close to home
 GOAL_MARGIN = 1e-3  # m: goals keep this much more than the margin, so edges leave them freely
 SHORTCUT_TRIES = 60
 PLAN_ROUNDS = 4  # restarts-then-RRT rounds; each round's RRT gets plan_nodes / PLAN_ROUNDS
-SEARCH_SAMPLES = 600  # the nearest-pose search's uniform samples of the free space
-SEARCH_KEEP = 10  # of which the nearest, mutually distinct ones are refined at rest
+SEARCH_SAMPLES = 2000  # the nearest-pose search's uniform samples of the free space
+SEARCH_KEEP = 16  # of which the nearest, mutually distinct ones are refined at rest
 SEARCH_APART = 0.3  # rad: refined samples differ by at least this (joint-space Euclidean)
 
 # the local constraint solve from a seed: (seed, settings) -> IKRun (reached, or at rest)
@@ -373,9 +373,11 @@ class BiRRT:
     goal; each extension of one tree is followed by a greedy CONNECT of the other toward the
     new node. Kept across rounds: goals found later become new roots, no work is thrown away."""
 
-    def __init__(self, space: Space, start: np.ndarray, rng: np.random.Generator) -> None:
+    def __init__(self, space: Space, start: np.ndarray, rng: np.random.Generator,
+                 start_tree: _Tree | None = None) -> None:
+        """`start_tree` (rooted at start, from `explore`, say) is grown further, not copied."""
         self.space, self.start, self.rng = space, start, rng
-        self.a: _Tree = _Tree(space.arm.n, [start])
+        self.a: _Tree = _Tree(space.arm.n, [start]) if start_tree is None else start_tree
         self.b: _Tree | None = None
         self.a_is_start = True
 
@@ -424,11 +426,11 @@ class BiRRT:
 
 
 def rrt_connect(space: Space, start: np.ndarray, goals: Sequence[np.ndarray],
-                rng: np.random.Generator, budget: Budget,
-                max_nodes: int | None = None) -> np.ndarray | None:
+                rng: np.random.Generator, budget: Budget, max_nodes: int | None = None,
+                start_tree: _Tree | None = None) -> np.ndarray | None:
     """A path from start to any of `goals` by RRT-Connect (`BiRRT`), or None within
-    `max_nodes` of the budget."""
-    search = BiRRT(space, start, rng)
+    `max_nodes` of the budget; `start_tree` is a tree from the start to grow on."""
+    search = BiRRT(space, start, rng, start_tree)
     direct = search.add_goals(goals, budget)
     return direct if direct is not None else search.grow(budget, max_nodes)
 
@@ -531,6 +533,40 @@ def plan(arm: Arm, start: np.ndarray, targets: Sequence[Target],
     if best_q.size == 0:
         best_q, best_err = start, error_at(arm, start, targets)
     return Plan("blocked", best_q, best_err, None, len(goals), iters, free_reached)
+
+
+def explore(space: Space, start: np.ndarray, rng: np.random.Generator, budget: Budget,
+            nodes: int) -> _Tree:
+    """An RRT grown from the start toward seeded uniform samples, `nodes` of the budget at
+    most: a sample of the part of the free space the arm can get to, every node joined to the
+    start by checked edges (LaValle 1998)."""
+    tree = _Tree(space.arm.n, [start])
+    mine = Budget(min(nodes, budget.left), budget.deadline)
+    allowed = mine.left
+    while not mine.exhausted:
+        sample = space.sample(rng)
+        if sample is None:
+            mine.spend()
+            continue
+        _extend(tree, sample, space, mine)
+    budget.left -= allowed - max(0, mine.left)
+    budget.cut_short = budget.cut_short or mine.cut_short
+    return tree
+
+
+def nearest_nodes(space: Space, tree: _Tree, targets: Sequence[Target],
+                  keep: int = SEARCH_KEEP) -> list[int]:
+    """The `keep` tree nodes nearest the targets (worst target error), SEARCH_APART apart."""
+    scored = sorted(range(tree.count),
+                    key=lambda i: (error_at(space.arm, tree.nodes[i], targets), i))
+    chosen: list[int] = []
+    for i in scored:
+        if len(chosen) >= keep:
+            break
+        if all(float(np.linalg.norm(tree.nodes[i] - tree.nodes[j])) >= SEARCH_APART
+               for j in chosen):
+            chosen.append(i)
+    return chosen
 
 
 def nearest_free_poses(space: Space, targets: Sequence[Target], settings: SolverSettings,

@@ -69,6 +69,7 @@ FRAME_TIME = 0.01  # s per iteration when a problem's obstacles move (a 100 Hz c
 SETTLE_ROUNDS = 10  # restarts of the local run that let a blocked arm finish settling
 SURROGATE_SHARE = 4  # the plan toward the nearest free point gets plan_nodes / this
 CONNECT_SHARE = 2  # each candidate resting pose gets plan_nodes / this to be connected
+EXPLORE_SHARE = 4  # the tree that samples the reachable free space gets plan_nodes / this
 CANDIDATES = 6  # resting poses of an impossible target tried for a path, nearest first
 SURROGATE_INSET = 5e-3  # m inside the reach circle: a fully stretched arm is singular
 SURROGATE_GAP = 4e-3  # m beyond margin + link radius: clear of the planner's goal margin and the
@@ -387,13 +388,26 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
             iters += polish.iterations
             best = _Found("blocked", polish.q, polish.error,
                           np.vstack([found.path, polish.path[1:]]), 0, found.free_reached)
+    # the part of the free space the arm can get to, sampled by a tree from the start: its
+    # nodes nearest the target, refined at rest, are reachable by construction
+    tree = planning.explore(space, start, rng, budget, settings.plan_nodes // EXPLORE_SHARE)
+    for i in planning.nearest_nodes(space, tree, targets):
+        run = local_solve(geo, tree.nodes[i], targets, settings, holds, record_path=True)
+        assert run.path is not None
+        iters += run.iterations
+        if run.error < best.error - 1e-9 and clearance_at(geo, run.q) >= settings.margin - 1e-9 \
+                and space.drift(run.q) <= settings.tolerance:
+            way = planning.shortcut(space, np.array(tree.branch(i)[::-1]), rng)
+            best = best._replace(q=run.q, error=run.error, path=np.vstack([way, run.path[1:]]))
+    # poses anywhere in the free space, connected to the start (growing the same tree) when
+    # they beat that
     poses, spent = planning.nearest_free_poses(space, targets, settings, rng, make)
     iters += spent
     for err, candidate in poses[:CANDIDATES]:
         if err >= min(local_error, best.error) - 1e-3 or budget.exhausted:
             break
         way = planning.rrt_connect(space, start, [candidate], rng, budget,
-                                   settings.plan_nodes // CONNECT_SHARE)
+                                   settings.plan_nodes // CONNECT_SHARE, tree)
         if way is not None:
             best = _Found("blocked", candidate, err, planning.shortcut(space, way, rng), 0,
                           best.free_reached)
