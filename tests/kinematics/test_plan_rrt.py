@@ -85,21 +85,3 @@ def test_planned_goals_are_collision_free_and_reach_the_target():
     tip = forward(ARM, p.q).tips[3]
     assert np.linalg.norm(tip - np.array(BEHIND[0].position)) <= S.tolerance
     assert min_clearance(ARM, p.q, obstacles) >= S.margin
-
-
-def test_a_tree_plans_on_the_manifold_of_its_locked_tip():
-    """When the local solve stalls, the planner searches the poses that keep the locked tip
-    home, so it stays put along the whole planned path, between waypoints too."""
-    from armctl.bench import scenes
-
-    sc = scenes.generate("tree", 40, seed=0)[39]  # local solve stalls on this one
-    p = Problem(sc.arm, sc.start, sc.targets, SolverSettings(margin=scenes.MARGIN),
-                sc.obstacles)
-    r = solve(p, path=True)
-    assert r.status == "reached" and len(r.path) != r.iterations + 1  # a planned path
-    lock = sc.targets[1].link
-    home = forward(sc.arm, np.asarray(sc.start)).tips[lock]
-    drift = max(float(np.linalg.norm(forward(sc.arm, a + s * (b - a)).tips[lock] - home))
-                for a, b in zip(r.path[:-1], r.path[1:], strict=True)
-                for s in np.linspace(0, 1, 21))
-    assert drift <= 1e-3

@@ -34,8 +34,8 @@ BEHIND_THE_WALL = Problem(ARM, (1.1, -0.2, -1.5, -0.9), (Target(3, (0.30, 0.02))
 
 
 @functools.cache
-def _held_problem(index: int) -> Problem:
-    sc = scenes.generate("held", index + 1, seed=0)[index]
+def _held_problem(index: int, cls: str = "held") -> Problem:
+    sc = scenes.generate(cls, index + 1, seed=0)[index]
     return Problem(sc.arm, sc.start, sc.targets, SolverSettings(margin=scenes.MARGIN),
                    sc.obstacles, sc.name)
 
@@ -172,10 +172,13 @@ def test_orientation_error_is_its_own_field_with_its_own_tolerance() -> None:
         .orientation_error is None
 
 
-@pytest.mark.parametrize("index", [6, pytest.param(28, marks=pytest.mark.slow)])
-# the local solve stalls on both; making 29 scenes takes ~13 s
-def test_a_held_tree_among_circles_is_planned_keeping_the_hold_between_waypoints(index):
-    p = _held_problem(index)
+@pytest.mark.parametrize("cls, index", [("tree", 39), ("held", 6),
+                                        pytest.param("held", 28, marks=pytest.mark.slow)])
+# the local solve stalls on all three; making 29 held scenes takes ~13 s
+def test_a_held_tree_among_circles_is_planned_keeping_the_hold_between_waypoints(cls, index):
+    """The planner searches the poses that keep the locked tip home, so it stays put along the
+    whole planned path, between its waypoints too (checked at 40 points of every segment)."""
+    p = _held_problem(index, cls)
     r = solve(p, path=True)
     assert r.status == "reached" and r.error <= 1e-3 and len(r.path) != r.iterations + 1
     held = p.targets[1].link
