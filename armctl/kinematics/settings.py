@@ -53,7 +53,7 @@ class SolverSettings:
     max_iterations: int = 300
     margin: float = 0.01
     avoidance: str = "constraint"
-    plan_nodes: int = 8000
+    plan_nodes: int = 16000
     max_step: float = 0.5
     max_error: float = 0.05
     alpha: float | None = None
@@ -99,7 +99,7 @@ class SolverSettings:
 
 RETIRED: dict[str, str] = {
     "plan_time": "no longer read: the planner's budget counts work, not seconds, so an answer "
-                 "cannot depend on the machine's speed or load; use plan_nodes (default 8000) "
+                 "cannot depend on the machine's speed or load; use plan_nodes (default 16000) "
                  "instead",
 }
 """Keys problem files used to have, and what to write instead."""

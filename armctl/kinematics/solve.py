@@ -67,9 +67,9 @@ does not put out of reach: one solve costs microseconds in the kernel, and on th
 
 FRAME_TIME = 0.01  # s per iteration when a problem's obstacles move (a 100 Hz control loop)
 SETTLE_ROUNDS = 10  # restarts of the local run that let a blocked arm finish settling
-SURROGATE_SHARE = 4  # the plan toward the nearest free point gets plan_nodes / this
-CONNECT_SHARE = 2  # each candidate resting pose gets plan_nodes / this to be connected
-EXPLORE_SHARE = 4  # the tree that samples the reachable free space gets plan_nodes / this
+SURROGATE_NODES = 2000  # at most, for the plan toward the nearest free point
+CONNECT_NODES = 4000  # at most, of plan_nodes, to connect one resting pose to the start
+EXPLORE_NODES = 2000  # at most, of plan_nodes, for the tree that samples the reachable space
 CANDIDATES = 6  # resting poses of an impossible target tried for a path, nearest first
 SURROGATE_INSET = 5e-3  # m inside the reach circle: a fully stretched arm is singular
 SURROGATE_GAP = 4e-3  # m beyond margin + link radius: clear of the planner's goal margin and the
@@ -369,7 +369,7 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
                       found.free_reached + found.goals)
         if found.q.size and found.error < local_error - 1e-3:
             way = planning.rrt_connect(space, start, [found.q], rng, budget,
-                                       settings.plan_nodes // CONNECT_SHARE)
+                                       CONNECT_NODES)
             if way is not None:
                 best = best._replace(path=planning.shortcut(space, way, rng))
         return best
@@ -377,7 +377,7 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
     iters = 0
     nearest = _nearest_free_target(arm, targets, geo.obstacles, settings)
     if nearest is not None:  # plan to the nearest free point, then press on to the target
-        quick = Budget(settings.plan_nodes // SURROGATE_SHARE, budget.deadline)
+        quick = Budget(min(settings.plan_nodes, SURROGATE_NODES), budget.deadline)
         found = planning.plan(arm, start, nearest, geo.obstacles, settings,
                               lambda seed, s: local_solve(geo, seed, nearest, s), quick)
         budget.cut_short = budget.cut_short or quick.cut_short
@@ -390,7 +390,7 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
                           np.vstack([found.path, polish.path[1:]]), 0, found.free_reached)
     # the part of the free space the arm can get to, sampled by a tree from the start: its
     # nodes nearest the target, refined at rest, are reachable by construction
-    tree = planning.explore(space, start, rng, budget, settings.plan_nodes // EXPLORE_SHARE)
+    tree = planning.explore(space, start, rng, budget, EXPLORE_NODES)
     for i in planning.nearest_nodes(space, tree, targets):
         run = local_solve(geo, tree.nodes[i], targets, settings, holds, record_path=True)
         assert run.path is not None
@@ -407,7 +407,7 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
         if err >= min(local_error, best.error) - 1e-3 or budget.exhausted:
             break
         way = planning.rrt_connect(space, start, [candidate], rng, budget,
-                                   settings.plan_nodes // CONNECT_SHARE, tree)
+                                   CONNECT_NODES, tree)
         if way is not None:
             best = _Found("blocked", candidate, err, planning.shortcut(space, way, rng), 0,
                           best.free_reached)

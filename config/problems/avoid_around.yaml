@@ -24,7 +24,7 @@ problems:
     start: [1.1, -0.2, -1.5, -0.9]
     targets:
       - {position: [0.30, 0.02]}
-    solver: {margin: 0.01, avoidance: constraint, plan_nodes: 8000}
+    solver: {margin: 0.01, avoidance: constraint, plan_nodes: 16000}
 
   - name: notch               # the target sits in a notch of three cups, open away from the arm
     arm: *arm4
