@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from armctl.control.log import read_log
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "xl430_3link.yaml"
+CLI = "import sys; from armctl.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
 def wait_for_cycles(proc: subprocess.Popen, log: Path, lines: int) -> None:
@@ -112,4 +114,22 @@ def test_scan_and_calibrate_during_a_move_are_refused_and_the_move_completes(ser
         assert mover.poll() is None  # still moving: it was refused, not simply after it
     out, err = mover.communicate(timeout=120)
     assert mover.returncode == 0, out + err
+    assert not (tmp_path / "cal.yaml").exists()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
+def test_a_signal_during_calibrate_ends_it_with_one_line(tmp_path, signum):
+    """calibrate takes the same shutdown path: torque off, one line, no traceback."""
+    proc = subprocess.Popen([sys.executable, "-c", CLI, "calibrate", "--port", "sim", "--out",
+                             str(tmp_path / "cal.yaml")], cwd=ROOT, text=True,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    assert proc.stdout is not None
+    seen = ""
+    while "zero pose" not in seen:
+        seen += proc.stdout.read(1)
+    proc.send_signal(signum)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == (130 if signum == signal.SIGINT else 1), out + err
+    assert "Traceback" not in err and err.count("\n") == 1, err
     assert not (tmp_path / "cal.yaml").exists()
