@@ -217,8 +217,8 @@ def config_from_dict(data: Any, path: Path, *, require_calibration: bool | None 
         raise fail(f"{where}: name", f"expected a non-empty string, got {name!r}")
     arm = parse_arm(data["arm"], f"{where}: arm")
     obstacles = parse_obstacles(data.get("obstacles"), f"{where}: obstacles")
-    servos = _servos(data["servos"], arm, f"{where}: servos")
     bus = _bus(data.get("bus") or {}, f"{where}: bus")
+    servos = _servos(data["servos"], arm, f"{where}: servos", bus.protocol)
     control = _control(data.get("control") or {}, arm, path.parent, f"{where}: control")
     calibration = _calibration_path(data.get("calibration"), path.parent, f"{where}: calibration")
     must_exist = (not bus.is_sim) if require_calibration is None else require_calibration
@@ -241,7 +241,7 @@ def _integer(value: Any, where: str, lo: int | None = None, hi: int | None = Non
     return value
 
 
-def _servos(raw: Any, arm: Arm, where: str) -> tuple[ServoConfig, ...]:
+def _servos(raw: Any, arm: Arm, where: str, protocol: float = 2.0) -> tuple[ServoConfig, ...]:
     if not isinstance(raw, list):
         raise fail(where, "expected a list with one {id, model} per link, in link order")
     if len(raw) != arm.n:
@@ -265,21 +265,26 @@ def _servos(raw: Any, arm: Arm, where: str) -> tuple[ServoConfig, ...]:
         if link != arm.names[i]:
             raise fail(f"{at}.link", f"servos are in link order: entry {i} drives "
                        f"{arm.names[i]!r}, not {link!r}")
-        out.append(ServoConfig(arm.names[i], sid, _model(item["model"], f"{at}.model")))
+        out.append(ServoConfig(arm.names[i], sid, _model(item["model"], f"{at}.model",
+                                                         protocol)))
     return tuple(out)
 
 
-def _model(value: Any, where: str) -> ServoModel:
+def _model(value: Any, where: str, protocol: float = 2.0) -> ServoModel:
     if not isinstance(value, str):
         raise fail(where, f"expected a model name such as 'XL430-W250', got {value!r}")
     try:
-        return model_by_name(value)
+        model_by_name(value)
     except ConfigError:
         names = [m.name for m in known_models()]
         close = difflib.get_close_matches(value.upper().replace("_", "-"), names, n=3, cutoff=0.5)
         hint = f"did you mean {', '.join(close)}? " if close else ""
         raise fail(where, f"{value!r} is not a model the SDK knows; {hint}"
                    f"known: {', '.join(names)}") from None
+    try:  # the table for the bus's protocol: "MX-28" on Protocol 1.0 is MX-28-P1
+        return model_by_name(value, protocol)
+    except ConfigError as exc:
+        raise fail(where, str(exc)) from None
 
 
 def _bus(raw: Any, where: str) -> BusConfig:
@@ -295,14 +300,14 @@ def _bus(raw: Any, where: str) -> BusConfig:
         raise fail(f"{where}.baudrate", f"{baud} is not a Dynamixel baud rate; use one of "
                    f"{', '.join(str(b) for b in BAUDRATES)}")
     protocol = raw.get("protocol", d.protocol)
-    if isinstance(protocol, bool) or protocol not in (2, 2.0):
-        raise fail(f"{where}.protocol", f"only Protocol 2.0 is supported, got {protocol!r}; "
-                   "set it to 2.0 (and the servos too, with Dynamixel Wizard)")
+    if isinstance(protocol, bool) or protocol not in (1, 2):
+        raise fail(f"{where}.protocol", f"expected 1.0 (AX, MX in Protocol 1.0) or 2.0 (X "
+                   f"series), got {protocol!r}")
     latency = number(raw.get("latency_timer_ms", d.latency_timer_ms),
                      f"{where}.latency_timer_ms", nonneg=True)
     timeout = number(raw.get("timeout_ms", d.timeout_ms), f"{where}.timeout_ms", positive=True)
     retries = _integer(raw.get("retries", d.retries), f"{where}.retries", 0, 20)
-    return BusConfig(port, baud, 2.0, latency, timeout, retries)
+    return BusConfig(port, baud, float(protocol), latency, timeout, retries)
 
 
 def _choice(value: Any, choices: tuple[str, ...], where: str) -> str:

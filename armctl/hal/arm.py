@@ -28,7 +28,13 @@ from dynamixel_sdk import PortHandler, Protocol2PacketHandler
 
 from armctl.errors import ArmctlError, CommError, ConfigError, InputError, SafetyStop
 from armctl.hal.bus import Bus, decode, decode_hardware_error, to_signed
-from armctl.hal.calibration import Calibration, check_against, load_calibration, nominal_calibration
+from armctl.hal.calibration import (
+    Calibration,
+    JointCalibration,
+    check_against,
+    load_calibration,
+    nominal_calibration,
+)
 from armctl.hal.port import open_port
 from armctl.servo_models import ControlItem, ServoModel
 
@@ -113,7 +119,14 @@ class ServoStatus:
 
 
 class JointArm:
-    """An arm of servos on one bus, in link order, in radians."""
+    """An arm of servos on one bus, in link order, in radians.
+
+    ``bus_class`` and ``synced_items`` are the protocol seam: `armctl.hal.protocol1.Protocol1Arm`
+    overrides them (and the few methods whose registers Protocol 1.0 lacks)."""
+
+    bus_class: type[Bus] = Bus
+    synced_items: tuple[str, ...] = ("Present Position", "Goal Position", "Torque Enable",
+                                     "Bus Watchdog")
 
     def __init__(self, config: ArmSetup, port: PortHandler, calibration: Calibration,
                  clock=None, handler: Protocol2PacketHandler | None = None) -> None:
@@ -124,7 +137,7 @@ class JointArm:
         self.ids = calibration.ids
         self.links = tuple(j.link for j in calibration.joints)
         self.models = {j.id: j.model for j in calibration.joints}
-        self.bus = Bus(port, retries=config.bus.retries, handler=handler,
+        self.bus = self.bus_class(port, retries=config.bus.retries, handler=handler,
                        labels={j.id: f"joint {j.link!r}" for j in calibration.joints},
                        models=self.models)
         self._present = self.bus.sync_reader(self._shared("Present Position"), self.ids)
@@ -185,13 +198,16 @@ class JointArm:
         changes = []
         for j in self.calibration.joints:
             m = j.model
-            wanted = [("Operating Mode", POSITION_CONTROL_MODE), ("Return Delay Time", 0),
-                      ("Min Position Limit", j.min_tick), ("Max Position Limit", j.max_tick)]
-            for name, value in wanted:
+            for name, value in self.eeprom_wanted(j):
                 if m.has_item(name) and self.bus.read(j.id, m.item(name), f"a read of {name}") \
                         != value:
                     changes.append((j.id, name, value))
         return changes
+
+    def eeprom_wanted(self, j: JointCalibration) -> list[tuple[str, int]]:
+        """The EEPROM values joint ``j``'s servo must hold (register name, value)."""
+        return [("Operating Mode", POSITION_CONTROL_MODE), ("Return Delay Time", 0),
+                ("Min Position Limit", j.min_tick), ("Max Position Limit", j.max_tick)]
 
     def configure(self) -> None:
         """Write the EEPROM settings that differ (sparing the EEPROM the rest). EEPROM is
@@ -385,7 +401,7 @@ def _profile_units(units: float) -> int:
 
 STATUS_ITEMS = ("Torque Enable", "Hardware Error Status", "Moving", "Present Load",
                 "Present Current", "Present Input Voltage", "Present Temperature")
-SYNCED_ITEMS = ("Present Position", "Goal Position", "Torque Enable", "Bus Watchdog")
+SYNCED_ITEMS = JointArm.synced_items
 
 
 def shared_item(models, name: str, where: str) -> ControlItem:
@@ -434,7 +450,8 @@ def connect(config: ArmSetup, port: str | None = None, *, calibration: Calibrati
     Protocol 2.0 packet handler (default: `armctl.hal.stuffing.packet_handler()`).
     """
     config = config.with_port(port)
-    for name in SYNCED_ITEMS:
+    cls = arm_class(config)
+    for name in cls.synced_items:
         shared_item([s.model for s in config.servos], name, config.where)
     if calibration is None:
         calibration = calibration_for(config)
@@ -452,9 +469,10 @@ def connect(config: ArmSetup, port: str | None = None, *, calibration: Calibrati
                      for j in calibration.joints]
     handle = open_port(bus.port, bus.baudrate, latency_timer_ms=bus.latency_timer_ms,
                        timeout_ms=bus.timeout_ms,
-                       servos=[(s.id, s.model.name) for s in config.servos], positions=positions)
+                       servos=[(s.id, s.model.name) for s in config.servos], positions=positions,
+                       protocol=getattr(bus, "protocol", 2.0))
     clock = _clock_of(handle)
-    arm = JointArm(config, handle, calibration, clock, handler)
+    arm = cls(config, handle, calibration, clock, handler)
     try:
         found = {sid: arm.bus.ping(sid).model_number for sid in config.ids}
         where = str(config.calibration) if config.calibration is not None else config.where
@@ -463,6 +481,16 @@ def connect(config: ArmSetup, port: str | None = None, *, calibration: Calibrati
         arm.close(on_exit="hold")
         raise
     return arm
+
+
+def arm_class(config: ArmSetup) -> type[JointArm]:
+    """JointArm, or for ``bus.protocol: 1.0`` `armctl.hal.protocol1.Protocol1Arm`; every servo's
+    model must speak the bus's protocol."""
+    protocol = float(getattr(config.bus, "protocol", 2.0))
+    from armctl.hal.protocol1 import PROTOCOL, Protocol1Arm, check_protocol
+
+    check_protocol(config, protocol)
+    return Protocol1Arm if protocol == PROTOCOL else JointArm
 
 
 def _clock_of(port: PortHandler):

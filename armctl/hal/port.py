@@ -95,12 +95,14 @@ def open_port(
     servos: Sequence[tuple[int, str]] = (),
     positions: Sequence[int] | None = None,
     clock=None,
+    protocol: float = 2.0,
 ) -> PortHandler:
     """Open ``name`` at ``baudrate`` and return the PortHandler.
 
     For "sim", ``servos`` (ID, model name) builds the simulated chain, ``positions`` (ticks,
     optional) where its servos start, and ``clock`` the SimClock they run on (a new one if None).
-    The chain is ``port.chain``, the clock ``port.chain.clock`` (or ``port.clock``).
+    The chain is ``port.chain``, the clock ``port.chain.clock`` (or ``port.clock``);
+    ``protocol`` (1.0 or 2.0) is the framing the simulated servos speak.
     """
     if name == SIM:
         from armctl.sim.chain import SimChain
@@ -111,7 +113,8 @@ def open_port(
 
             clock = SimClock()
         chain = SimChain.from_servos(list(servos), clock=clock, baudrate=baudrate,
-                                     positions=list(positions) if positions is not None else None)
+                                     positions=list(positions) if positions is not None else None,
+                                     **({"protocol": protocol} if protocol != 2.0 else {}))
         port = _timed(SimPortHandler)(chain, clock=clock)
     else:
         _check_device(name)
