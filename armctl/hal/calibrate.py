@@ -80,7 +80,8 @@ def _open_limits(arm: JointArm) -> None:
     for j in arm.calibration.joints:
         m = j.model
         for name, value in (("Operating Mode", 3), ("Min Position Limit", m.min_tick),
-                            ("Max Position Limit", m.max_tick)):
+                            ("Max Position Limit", m.max_tick), ("CW Angle Limit", m.min_tick),
+                            ("CCW Angle Limit", m.max_tick)):  # the last two: Protocol 1.0
             if m.has_item(name) and arm.bus.read(j.id, m.item(name)) != value:
                 arm.bus.write(j.id, m.item(name), value, f"a write of {name}")
 

@@ -1,0 +1,116 @@
+"""Finding servos whose baud rate, protocol or ID is not known yet: what `armctl setup` and
+`armctl doctor` share.
+
+Why: a new servo answers at its factory baud rate as ID 1, and a servo set up for another arm
+answers wherever it was left; neither is where the config says. Both commands therefore probe
+every standard baud rate of each protocol the configured model may speak (an MX servo runs
+Protocol 1.0 or 2.0 firmware), with no retries (a missing servo is the common case here, so
+each probe costs one status timeout, not four), and count the statuses a PING gets: two servos
+sharing an ID answer together, which on a real bus garbles both (a corrupt status) and on the
+simulated bus gives two.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+from dynamixel_sdk import COMM_RX_CORRUPT, COMM_SUCCESS, INST_PING, PortHandler
+
+from armctl.errors import CommError, InputError
+from armctl.hal.bus import Bus, PingResult, lost_port
+from armctl.hal.protocol1 import PROTOCOL as PROTOCOL1
+from armctl.hal.protocol1 import make_bus
+from armctl.servo_models import ServoModel, known_models
+
+# The baud rates a servo is likely to be found at, most likely first: the factory rates
+# (57600 for X and MX, 1 Mbaud for AX), then the rest of each family's Baud Rate register
+# values that a USB adapter and dynamixel-sdk's PortHandler can set (e-manual "Baud Rate").
+STANDARD_BAUDS: dict[float, tuple[int, ...]] = {
+    2.0: (57_600, 1_000_000, 115_200, 9_600, 2_000_000, 3_000_000, 4_000_000),
+    PROTOCOL1: (1_000_000, 57_600, 115_200, 500_000, 19_200, 9_600, 2_500_000, 3_000_000),
+}
+_STATUS_LENGTH = {2.0: 14, PROTOCOL1: 6}  # a PING's status packet, bytes
+
+
+@dataclass(frozen=True)
+class Found:
+    """A servo that answered: where (baud, protocol) and what (its ping)."""
+
+    baudrate: int
+    protocol: float
+    ping: PingResult
+
+    @property
+    def id(self) -> int:
+        return self.ping.id
+
+    def describe(self) -> str:
+        return (f"ID {self.ping.id} ({self.ping.model_name}, firmware {self.ping.firmware}) at "
+                f"{self.baudrate} baud, Protocol {self.protocol:g}")
+
+
+def protocols_for(model: ServoModel) -> tuple[float, ...]:
+    """The model's own protocol first, then the other one if the same servo has a table for
+    it too (MX-28 and MX-28-P1: one servo, two firmwares)."""
+    base = model.name.removesuffix("-P1")
+    other = {m.protocol for m in known_models() if m.name.removesuffix("-P1") == base}
+    return (model.protocol,) + tuple(sorted(other - {model.protocol}, reverse=True))
+
+
+def probe_bus(port: PortHandler, protocol: float, baudrate: int) -> Bus:
+    """A bus of ``protocol`` at ``baudrate`` on ``port`` with no retries."""
+    if not port.setBaudRate(baudrate):
+        raise InputError(f"baud rate {baudrate} is not one this port supports")
+    return make_bus(protocol, port, retries=0)
+
+
+def scan(port: PortHandler, protocol: float, baudrate: int,
+         ids: Iterable[int] | None = None) -> list[Found]:
+    """Every servo answering at ``baudrate`` in ``protocol`` (a broadcast ping in 2.0, one
+    PING per ID in 1.0)."""
+    bus = probe_bus(port, protocol, baudrate)
+    return [Found(baudrate, protocol, ping) for ping in bus.scan(ids)]
+
+
+def scan_everywhere(port: PortHandler, protocols: Sequence[float],
+                    bauds: dict[float, Sequence[int]] | None = None) -> list[Found]:
+    """`scan` at every standard baud rate of each protocol, in that order."""
+    bauds = bauds or STANDARD_BAUDS
+    found: list[Found] = []
+    for protocol in protocols:
+        for baud in bauds[protocol]:
+            found += scan(port, protocol, baud)
+    return found
+
+
+def answers(bus: Bus, dxl_id: int) -> int:
+    """How many servos answer a PING to ``dxl_id``: the statuses until the bus goes quiet, a
+    corrupt one counting as two (colliding answers garble each other on a real bus)."""
+    protocol = getattr(bus, "protocol", 2.0)
+    if protocol == PROTOCOL1:
+        packet = [0] * 6
+        packet[2], packet[3], packet[4] = dxl_id, 2, INST_PING
+    else:
+        packet = [0] * 10
+        packet[4], packet[5], packet[6], packet[7] = dxl_id, 3, 0, INST_PING
+    port = bus.port
+    port.is_using = False
+    try:
+        result = bus.ph.txPacket(port, packet)
+        if result != COMM_SUCCESS:
+            raise CommError(f"a ping of ID {dxl_id} could not be sent on {port.getPortName()}")
+        count = 0
+        while True:
+            port.setPacketTimeout(_STATUS_LENGTH[protocol])
+            _, result = bus.ph.rxPacket(port)
+            if result == COMM_SUCCESS:
+                count += 1
+            elif result == COMM_RX_CORRUPT:
+                count += 2
+            else:
+                return count
+    except OSError as exc:
+        raise lost_port(port, exc) from None
+    finally:
+        port.is_using = False
