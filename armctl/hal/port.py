@@ -114,7 +114,7 @@ def open_port(
             clock = SimClock()
         chain = SimChain.from_servos(list(servos), clock=clock, baudrate=baudrate,
                                      positions=list(positions) if positions is not None else None,
-                                     **({"protocol": protocol} if protocol != 2.0 else {}))
+                                     protocol=protocol)
         port = _timed(SimPortHandler)(chain, clock=clock)
     else:
         _check_device(name)

@@ -80,10 +80,9 @@ def packet_handler() -> Protocol1PacketHandler:
 
 
 def uses_bulk_read(model: ServoModel) -> bool:
-    """MX servos answer BULK READ; AX servos do not (e-manual Protocol 1.0 "Bulk Read": "MX
-    series only"). The model data says so when it can; its name otherwise."""
-    flag = getattr(model, "bulk_read", None)
-    return bool(flag) if flag is not None else model.name.upper().startswith("MX")
+    """MX servos answer BULK READ; AX servos do not (e-manual Protocol 1.0 "Bulk Read": MX
+    series only; the simulator's chain decides by the same name test)."""
+    return model.name.upper().startswith("MX")
 
 
 def item_named(model: ServoModel, *names: str) -> ControlItem | None:
