@@ -334,3 +334,22 @@ def protocol1_baud_register(baudrate: int) -> int:
 def protocol1_baud_matches(value: int, baudrate: float) -> bool:
     """Whether a servo with Baud Rate register ``value`` hears a bus at ``baudrate`` (within 3%)."""
     return abs(protocol1_baud_rate(value) - baudrate) <= PROTOCOL1_BAUD_TOLERANCE * baudrate
+
+
+# Protocol 2.0 (X series) Baud Rate register value -> bit/s (e-manual X series "Baud Rate (8)").
+PROTOCOL2_BAUD_RATES: Mapping[int, int] = MappingProxyType({
+    0: 9600, 1: 57600, 2: 115200, 3: 1_000_000, 4: 2_000_000, 5: 3_000_000,
+    6: 4_000_000, 7: 4_500_000,
+})
+
+
+def baud_register(model: ServoModel, baudrate: int) -> int:
+    """The Baud Rate register value that makes ``model`` run at ``baudrate`` (ConfigError when
+    it has none): what `armctl setup` writes."""
+    if model.protocol == 1.0:
+        return protocol1_baud_register(baudrate)
+    for value, rate in PROTOCOL2_BAUD_RATES.items():
+        if rate == baudrate:
+            return value
+    raise ConfigError(f"{model.name} has no Baud Rate register value for {baudrate} bit/s; "
+                      f"choose one of {sorted(PROTOCOL2_BAUD_RATES.values())}")

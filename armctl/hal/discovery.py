@@ -47,7 +47,7 @@ class Found:
 
     def describe(self) -> str:
         return (f"ID {self.ping.id} ({self.ping.model_name}, firmware {self.ping.firmware}) at "
-                f"{self.baudrate} baud, Protocol {self.protocol:g}")
+                f"{self.baudrate} baud, Protocol {self.protocol:.1f}")
 
 
 def protocols_for(model: ServoModel) -> tuple[float, ...]:
@@ -58,11 +58,12 @@ def protocols_for(model: ServoModel) -> tuple[float, ...]:
     return (model.protocol,) + tuple(sorted(other - {model.protocol}, reverse=True))
 
 
-def probe_bus(port: PortHandler, protocol: float, baudrate: int) -> Bus:
-    """A bus of ``protocol`` at ``baudrate`` on ``port`` with no retries."""
+def probe_bus(port: PortHandler, protocol: float, baudrate: int, retries: int = 0) -> Bus:
+    """A bus of ``protocol`` at ``baudrate`` on ``port`` (no retries unless asked: probing
+    looks for servos that are mostly not there)."""
     if not port.setBaudRate(baudrate):
         raise InputError(f"baud rate {baudrate} is not one this port supports")
-    return make_bus(protocol, port, retries=0)
+    return make_bus(protocol, port, retries=retries)
 
 
 def scan(port: PortHandler, protocol: float, baudrate: int,
@@ -103,7 +104,9 @@ def answers(bus: Bus, dxl_id: int) -> int:
         count = 0
         while True:
             port.setPacketTimeout(_STATUS_LENGTH[protocol])
-            _, result = bus.ph.rxPacket(port)
+            # Protocol 2.0's rxPacket takes the fast sync/bulk read flag, 1.0's does not
+            _, result = (bus.ph.rxPacket(port) if protocol == PROTOCOL1
+                         else bus.ph.rxPacket(port, False))
             if result == COMM_SUCCESS:
                 count += 1
             elif result == COMM_RX_CORRUPT:

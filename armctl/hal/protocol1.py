@@ -307,8 +307,8 @@ def check_protocol(config, protocol: float) -> None:
         if s.model.protocol != protocol:
             raise ConfigError(
                 f"{config.where}: servos[{i}].model: {s.model.name} speaks Protocol "
-                f"{s.model.protocol:g} but bus.protocol is {protocol:g}; set bus.protocol to "
-                f"{s.model.protocol:g} or change the servo's protocol with Dynamixel Wizard")
+                f"{s.model.protocol:.1f} but bus.protocol is {protocol:.1f}; set bus.protocol to "
+                f"{s.model.protocol:.1f} or change the servo's protocol with Dynamixel Wizard")
 
 
 STATUS_ITEMS = ("Torque Enable", "Moving", "Present Load", "Present Voltage",

@@ -25,7 +25,12 @@ from dataclasses import dataclass, field
 from functools import cache
 from types import MappingProxyType
 
-from armctl.servo_models import ControlItem, ServoModel, protocol1_baud_register
+from armctl.servo_models import (
+    PROTOCOL2_BAUD_RATES,
+    ControlItem,
+    ServoModel,
+    protocol1_baud_register,
+)
 
 Bound = int | str | None  # a number, an item name ("PWM Limit"), or "-" + item name
 
@@ -213,10 +218,7 @@ _SUPPLY_DECIVOLTS: tuple[tuple[tuple[str, ...], int], ...] = (
 DEFAULT_SUPPLY_DECIVOLTS = 120
 
 # Baud Rate register value -> bits per second (X-series e-manual, "Baud Rate (8)").
-BAUD_RATES: Mapping[int, int] = MappingProxyType({
-    0: 9600, 1: 57600, 2: 115200, 3: 1_000_000, 4: 2_000_000, 5: 3_000_000,
-    6: 4_000_000, 7: 4_500_000,
-})
+BAUD_RATES: Mapping[int, int] = PROTOCOL2_BAUD_RATES
 
 
 def baud_register(baudrate: int) -> int:
