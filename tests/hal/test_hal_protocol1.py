@@ -225,3 +225,15 @@ def test_ping_reads_model_and_firmware(ax) -> None:
     ping = ax.bus.ping(2)
     assert (ping.id, ping.model_name, ping.firmware) == (2, "AX-12A", servo(ax, 2).firmware)
     assert isinstance(ax, Protocol1Arm)
+
+
+@pytest.mark.parametrize("model, minimum, trips", [("AX-12A", 65, 3), ("MX-28", 57, 1)])
+def test_bench_bus_counts_the_protocol_1_minimum_per_cycle(model, minimum, trips) -> None:
+    from armctl.bench.bus import protocol_minimum_bytes, run
+
+    assert protocol_minimum_bytes(3, model) == minimum
+    result = run(3, cycles=20, model=model, protocol=1.0)
+    assert result.bytes_per_cycle == result.protocol_minimum == minimum
+    assert result.round_trips == trips and result.handler == "Protocol1PacketHandler"
+    assert set(result.wire_us_per_cycle) == {"1M"}  # neither runs at 4 Mbaud
+    assert result.wire_us_per_cycle["1M"] == pytest.approx(minimum * 10.0)
