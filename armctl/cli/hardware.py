@@ -67,8 +67,8 @@ def _writable(out: Path) -> None:
 
 
 def cmd_scan(args: argparse.Namespace) -> int:
-    from armctl.hal.bus import Bus
     from armctl.hal.port import open_port
+    from armctl.hal.protocol1 import make_bus
 
     config = _config(args)
     for sid in args.reboot or ():
@@ -77,9 +77,10 @@ def cmd_scan(args: argparse.Namespace) -> int:
     bus_cfg = config.bus
     bauds = args.baud or [bus_cfg.baudrate]
     port = open_port(bus_cfg.port, bus_cfg.baudrate, latency_timer_ms=bus_cfg.latency_timer_ms,
-                     timeout_ms=bus_cfg.timeout_ms, servos=_sim_servos(config))
+                     timeout_ms=bus_cfg.timeout_ms, servos=_sim_servos(config),
+                     protocol=bus_cfg.protocol)
     try:
-        bus = Bus(port, retries=bus_cfg.retries)
+        bus = make_bus(bus_cfg.protocol, port, retries=bus_cfg.retries)
         where = f"simulated servos of {config.name}" if bus_cfg.is_sim else bus_cfg.port
         rows = []
         for baud in bauds:

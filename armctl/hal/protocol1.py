@@ -191,11 +191,15 @@ class Protocol1Bus(Bus):
         """Every servo that answers, by ID: one PING per ID (Protocol 1.0 has no broadcast
         ping). A full scan costs 254 timeouts of ``2 x latency + timeout_ms`` each."""
         found = []
-        for dxl_id in (range(MAX_ID + 1) if ids is None else ids):
-            try:
-                found.append(self.ping(dxl_id))
-            except CommError:
-                continue
+        retries, self.retries = self.retries, 0  # a missing ID is the rule here, not a loss
+        try:
+            for dxl_id in (range(MAX_ID + 1) if ids is None else ids):
+                try:
+                    found.append(self.ping(dxl_id))
+                except CommError:
+                    continue
+        finally:
+            self.retries = retries
         return tuple(found)
 
     def reboot(self, dxl_id: int) -> None:

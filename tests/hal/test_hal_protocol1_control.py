@@ -89,3 +89,20 @@ def test_cli_a_servo_fault_during_a_move_exits_1_with_one_line(monkeypatch, caps
     assert err.startswith("armctl move: servo ID 3 (joint 'hand') reports a hardware error: "
                           "overheating")
     assert "\n" not in err
+
+
+def test_teleop_on_simulated_ax12a_keeps_goals_in_range_and_shows_status(config):
+    from armctl.bench.control import goal_tick_range, press_random_keys
+    from armctl.control.teleop import Teleop, render
+
+    with session(config, "sim") as ctl:
+        teleop = Teleop(ctl, config.home(), status=ctl.joints.status)
+        lo, hi = goal_tick_range(ctl)
+        goals = []
+        press_random_keys(teleop, 300, seed=4,
+                          on_cycle=lambda cyc: goals.append(ctl.joints.last_goal_ticks))
+        assert all(np.all(lo <= g) and np.all(g <= hi) for g in goals if g is not None)
+        screen = "\n".join(render(teleop, 110, 32))
+        assert "25°C 12.0V load   +0% ok" in screen  # each AX-12A's status, decoded
+        teleop.press("q")
+        assert teleop.state.quit
