@@ -22,7 +22,7 @@ arm:
     - {name: hand,  length: 0.07, limits: [-2.0, 2.0], radius: 0.010}
 
 obstacles:
-  - {center: [0.17, 0.07], radius: 0.025}          # a post in front of the arm
+  - {center: [-0.13, 0.12], radius: 0.025}         # a post behind the arm, on the left
   - {point: [0.0, -0.14], normal: [0.0, 1.0]}      # the desk edge: keep above y = -0.14
 
 servos:                      # one per link, in link order

@@ -15,9 +15,9 @@ the jump-free start: goal := present first, then torque on.
 
 from __future__ import annotations
 
+import logging
 import math
 import sys
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +26,7 @@ from typing import Protocol
 import numpy as np
 from dynamixel_sdk import PortHandler, Protocol2PacketHandler
 
+from armctl.clock import Clock, WallClock
 from armctl.errors import ArmctlError, CommError, ConfigError, InputError, SafetyStop
 from armctl.hal.bus import Bus, decode, decode_hardware_error, to_signed
 from armctl.hal.calibration import (
@@ -35,7 +36,7 @@ from armctl.hal.calibration import (
     load_calibration,
     nominal_calibration,
 )
-from armctl.hal.port import open_port
+from armctl.hal.port import PortLock, open_locked
 from armctl.servo_models import ControlItem, ServoModel
 
 # e-manual (X series) units that the SDK's model files do not carry:
@@ -47,6 +48,8 @@ LOAD_UNIT_PERCENT = 0.1  # Present Load (126), XL430 family
 CURRENT_UNIT_MA = 1.0  # Present Current (126), XL330 family (the SDK's unit info: 1.0 raw)
 PROFILE_MAX_UNITS = 32767  # Profile Velocity (112) / Acceleration (108): 0..32767
 REBOOT_WAIT_S = 2.0  # how long a rebooted servo may take to answer again
+
+log = logging.getLogger(__name__)
 
 
 class ServoSetup(Protocol):
@@ -92,17 +95,6 @@ class ArmSetup(Protocol):
     def with_port(self, port: str | None) -> ArmSetup: ...
 
 
-class WallClock:
-    """Real time for hardware: the same ``now()``/``sleep(dt)`` as the simulator's SimClock."""
-
-    def now(self) -> float:
-        return time.monotonic()
-
-    def sleep(self, dt: float) -> None:
-        if dt > 0:
-            time.sleep(dt)
-
-
 @dataclass(frozen=True)
 class ServoStatus:
     """One servo's health, read by `JointArm.status()` (not every cycle)."""
@@ -129,11 +121,12 @@ class JointArm:
                                      "Bus Watchdog")
 
     def __init__(self, config: ArmSetup, port: PortHandler, calibration: Calibration,
-                 clock=None, handler: Protocol2PacketHandler | None = None) -> None:
+                 clock: Clock | None = None, handler: Protocol2PacketHandler | None = None
+                 ) -> None:
         self.config = config
-        self.port = port
+        self.port: PortHandler | None = port
         self.calibration = calibration
-        self.clock = clock if clock is not None else WallClock()
+        self.clock: Clock = clock if clock is not None else WallClock()
         self.ids = calibration.ids
         self.links = tuple(j.link for j in calibration.joints)
         self.models = {j.id: j.model for j in calibration.joints}
@@ -380,7 +373,7 @@ class JointArm:
                 self.disable()
         except Exception as exc:  # noqa: BLE001 - closing must not mask the original failure
             if not unwinding:
-                print(f"armctl: while closing the arm: {exc}", file=sys.stderr)
+                log.warning("while closing the arm: %s", exc)
         finally:
             try:
                 self.port.closePort()
@@ -453,12 +446,23 @@ def connect(config: ArmSetup, port: str | None = None, *, calibration: Calibrati
     cls = arm_class(config)
     for name in cls.synced_items:
         shared_item([s.model for s in config.servos], name, config.where)
+    lock = PortLock(config.bus.port)  # first: a second armctl is told so before anything else
+    try:
+        return _connect(config, lock, calibration, quiet, sim_positions, handler)
+    except BaseException:
+        lock.release()
+        raise
+
+
+def _connect(config: ArmSetup, lock: PortLock, calibration: Calibration | None, quiet: bool,
+             sim_positions: Sequence[int] | None,
+             handler: Protocol2PacketHandler | None) -> JointArm:
     if calibration is None:
         calibration = calibration_for(config)
         if calibration.nominal and not quiet:
-            print(f"armctl: {config.name}: no calibration file, using the nominal calibration "
-                  "(zero at each model's zero tick, direction +1, range from the link limits)",
-                  file=sys.stderr)
+            log.warning("%s: no calibration file, using the nominal calibration (zero at each "
+                        "model's zero tick, direction +1, range from the link limits)",
+                        config.name)
     if [j.id for j in calibration.joints] != list(config.ids):
         raise ConfigError(f"{config.where}: servos: IDs {list(config.ids)} do not match the "
                           f"calibration's {[j.id for j in calibration.joints]}; recalibrate")
@@ -467,12 +471,12 @@ def connect(config: ArmSetup, port: str | None = None, *, calibration: Calibrati
     if bus.is_sim and positions is None:
         positions = [j.zero_tick if j.contains_tick(j.zero_tick) else (j.min_tick + j.max_tick) // 2
                      for j in calibration.joints]
-    handle = open_port(bus.port, bus.baudrate, latency_timer_ms=bus.latency_timer_ms,
+    handle = open_locked(bus.port, bus.baudrate, lock=lock, latency_timer_ms=bus.latency_timer_ms,
                        timeout_ms=bus.timeout_ms,
                        servos=[(s.id, s.model.name) for s in config.servos], positions=positions,
                        protocol=getattr(bus, "protocol", 2.0))
     clock = _clock_of(handle)
-    arm = cls(config, handle, calibration, clock, handler)
+    arm = arm_class(config)(config, handle, calibration, clock, handler)
     try:
         found = {sid: arm.bus.ping(sid).model_number for sid in config.ids}
         where = str(config.calibration) if config.calibration is not None else config.where
@@ -493,7 +497,7 @@ def arm_class(config: ArmSetup) -> type[JointArm]:
     return Protocol1Arm if protocol == PROTOCOL else JointArm
 
 
-def _clock_of(port: PortHandler):
+def _clock_of(port: PortHandler) -> Clock:
     clock = getattr(port, "clock", None)
     if clock is None:
         chain = getattr(port, "chain", None)

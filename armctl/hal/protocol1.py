@@ -187,13 +187,18 @@ class Protocol1Bus(Bus):
         number = decode(data, 0, 2)
         return PingResult(dxl_id, number, data[2], _model_or_none(number))
 
-    def scan(self, ids: Iterable[int] | None = None) -> tuple[PingResult, ...]:
+    def scan(self, ids: Iterable[int] | None = None, *,
+             expected: Iterable[int] = ()) -> tuple[PingResult, ...]:
         """Every servo that answers, by ID: one PING per ID (Protocol 1.0 has no broadcast
-        ping). A full scan costs 254 timeouts of ``2 x latency + timeout_ms`` each."""
+        ping), each ``expected`` ID with the bus's retries and every other with none (a missing
+        ID is the rule there, not a lost status). A full scan costs 254 timeouts of
+        ``2 x latency + timeout_ms``."""
+        wanted = set(expected)
         found = []
-        retries, self.retries = self.retries, 0  # a missing ID is the rule here, not a loss
+        retries = self.retries
         try:
             for dxl_id in (range(MAX_ID + 1) if ids is None else ids):
+                self.retries = retries if dxl_id in wanted else 0
                 try:
                     found.append(self.ping(dxl_id))
                 except CommError:
