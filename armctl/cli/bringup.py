@@ -2,9 +2,10 @@
 
 ``setup`` gives each servo of the config its ID and baud rate, one servo connected at a time
 (prompts on stdin, so a script can pipe the Enters in, as for ``calibrate``). ``doctor`` prints
-one table of checks with a fix for each failure and exits 1 if any failed. Both take the port's
-lock (`armctl.control.safety.PortLock`, the flock the controller takes) so they never share a
-bus with a running controller, and neither turns torque on (setup turns it off to write EEPROM).
+one table of checks with a fix for each failure and exits 1 if any failed. Both open the port
+with `armctl.hal.port.open_locked` (the port's flock, as every command that talks to servos),
+so they never share a bus with a running controller, and neither turns torque on (setup turns it
+off to write EEPROM).
 
 On ``--port sim``, setup runs on factory-fresh simulated servos of the config's models (every
 one ID 1 at its factory baud rate), plugged in one at a time as the prompts say; doctor runs on
@@ -14,7 +15,6 @@ the simulated arm itself.
 from __future__ import annotations
 
 import argparse
-import contextlib
 from pathlib import Path
 
 from armctl.cli.hardware import _ask, _config
@@ -44,12 +44,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _open(config):
-    from armctl.hal.port import open_port
+    """The config's port under its lock (released by ``closePort``)."""
+    from armctl.hal.port import open_locked
 
     bus = config.bus
-    return open_port(bus.port, bus.baudrate, latency_timer_ms=bus.latency_timer_ms,
-                     timeout_ms=bus.timeout_ms, protocol=bus.protocol,
-                     servos=[(s.id, s.model.name) for s in config.servos])
+    return open_locked(bus.port, bus.baudrate, latency_timer_ms=bus.latency_timer_ms,
+                       timeout_ms=bus.timeout_ms, protocol=bus.protocol,
+                       servos=[(s.id, s.model.name) for s in config.servos])
 
 
 def _bauds(args: argparse.Namespace, protocols) -> dict[float, tuple[int, ...]] | None:
@@ -64,41 +65,38 @@ def _bauds(args: argparse.Namespace, protocols) -> dict[float, tuple[int, ...]] 
 
 
 def cmd_setup(args: argparse.Namespace) -> int:
-    from armctl.control.safety import PortLock
     from armctl.hal.discovery import protocols_for
     from armctl.hal.setup import run_setup
 
     config = _config(args)
     protocols = {p for s in config.servos for p in protocols_for(s.model)}
     bauds = _bauds(args, protocols)
-    with PortLock(config.bus.port):
-        port = _open(config)
-        try:
-            plug = None
-            if config.bus.is_sim:
-                from armctl.sim.chain import SimChain
+    port = _open(config)
+    try:
+        plug = None
+        if config.bus.is_sim:
+            from armctl.sim.chain import SimChain
 
-                chain = SimChain.factory_fresh([s.model for s in config.servos],
-                                               clock=port.chain.clock, connected=())
-                port.chain = chain
+            chain = SimChain.factory_fresh([s.model for s in config.servos],
+                                           clock=port.chain.clock, connected=())
+            port.chain = chain
 
-                def plug(place: int | None) -> None:
-                    if place is None:
-                        for k in range(len(config.servos)):
-                            chain.connect(k)
-                    else:
-                        chain.connect_only(place)
+            def plug(place: int | None) -> None:
+                if place is None:
+                    for k in range(len(config.servos)):
+                        chain.connect(k)
+                else:
+                    chain.connect_only(place)
 
-                print(f"armctl setup: simulated bench of {len(config.servos)} factory-fresh "
-                      "servos (all ID 1 at their factory baud rate)")
-            run_setup(port, config, _ask, print, plug, bauds)
-        finally:
-            port.closePort()
+            print(f"armctl setup: simulated bench of {len(config.servos)} factory-fresh "
+                  "servos (all ID 1 at their factory baud rate)")
+        run_setup(port, config, _ask, print, plug, bauds)
+    finally:
+        port.closePort()
     return 0
 
 
 def cmd_doctor(args: argparse.Namespace) -> int:
-    from armctl.control.safety import PortLock
     from armctl.hal.calibration import load_calibration
     from armctl.hal.doctor import (
         FAIL,
@@ -120,20 +118,20 @@ def cmd_doctor(args: argparse.Namespace) -> int:
         checks.append(Check("calibration", SKIP, "no calibration file: EEPROM limits not "
                             "checked", ""))
     if not any(c.failed for c in checks[:1]):  # the port exists and may be used
-        with contextlib.ExitStack() as stack:
-            stack.enter_context(PortLock(config.bus.port))
+        try:
+            port = _open(config)
+        except ArmctlError as exc:
+            checks.append(Check(f"open {config.bus.port}", FAIL, str(exc),
+                                "see the port check above"))
+        else:
             try:
-                port = _open(config)
-            except ArmctlError as exc:
-                checks.append(Check(f"open {config.bus.port}", FAIL, str(exc),
-                                    "see the port check above"))
-            else:
-                stack.callback(port.closePort)
                 if args.fix:
                     _fix(port, config, calibration)
                 checks += servo_checks(port, config, calibration)
                 if not args.no_scan:
                     checks += scan_checks(port, config)
+            finally:
+                port.closePort()
     print(format_table(checks))
     failed = [c for c in checks if c.failed]
     if failed:

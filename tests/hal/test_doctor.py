@@ -150,3 +150,14 @@ def test_cli_doctor_on_a_missing_device_names_the_fix(tmp_path, capsys):
                  "--sysfs", str(tmp_path)]) == 1
     out = capsys.readouterr().out
     assert "no such device" in out and "fix: plug the USB adapter in" in out
+
+
+def test_setup_and_doctor_take_the_port_lock(capsys):
+    from armctl.hal.port import PortLock
+
+    with PortLock(os.devnull):  # another armctl holds the port
+        assert main(["setup", "--config", XL430, "--port", os.devnull]) == 1
+        assert "in use by another armctl" in capsys.readouterr().err
+        assert main(["doctor", "--config", XL430, "--port", os.devnull]) == 1
+        out = capsys.readouterr().out
+        assert f"open {os.devnull}" in out and "in use by another armctl" in out
