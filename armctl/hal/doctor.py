@@ -13,7 +13,6 @@ servos the arm would not see, and pings every configured ID for a second answer.
 
 from __future__ import annotations
 
-import grp
 import os
 import stat
 from collections.abc import Callable, Sequence
@@ -74,8 +73,10 @@ def check_port(device: str, *, access: Callable[[str, int], bool] = os.access,
     if access(device, os.R_OK | os.W_OK):
         return Check(name, OK, "exists, readable and writable")
     try:
+        import grp  # POSIX only; Windows has no device groups to fix
+
         group = grp.getgrgid(st.st_gid).gr_name
-    except KeyError:
+    except (ImportError, KeyError):
         group = str(st.st_gid)
     member = st.st_gid in groups()
     found = f"not writable by this user (owned by group {group}"

@@ -31,6 +31,7 @@ the SDK's own `Protocol1PacketHandler`, `GroupSyncWrite` and `GroupBulkRead`:
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
@@ -218,9 +219,10 @@ class Protocol1Bus(Bus):
         return (BulkReader if bulk else EachReader)(self, item, ids)
 
 
-class Protocol1Reader:
+class Protocol1Reader(ABC):
     """One register from a fixed set of servos per call; the same interface as
-    `armctl.hal.bus.SyncReader` (``read``, ``raw``, ``errors``)."""
+    `armctl.hal.bus.SyncReader` (``read``, ``raw``, ``errors``). Subclasses say how the bytes
+    are fetched (`EachReader`, `BulkReader`)."""
 
     def __init__(self, bus: Protocol1Bus, item: ControlItem, ids: Sequence[int]) -> None:
         self.bus = bus
@@ -228,8 +230,9 @@ class Protocol1Reader:
         self.ids = tuple(ids)
         self._errors: dict[int, int] = {}
 
+    @abstractmethod
     def _fetch(self, what: str) -> dict[int, list[int]]:
-        raise NotImplementedError
+        """ID -> the register's bytes, with ``self._errors`` set to each status's error byte."""
 
     def raw(self, what: str = "a read", *, check: bool = True) -> dict[int, list[int]]:
         data = self._fetch(what)
