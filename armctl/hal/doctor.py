@@ -138,6 +138,9 @@ def servo_checks(port: PortHandler, config, calibration: Calibration | None) -> 
         try:
             ping = bus.ping(servo.id)
         except CommError:
+            if answers(bus, servo.id):  # a Protocol 1.0 ping reads the model number too
+                checks.append(_no_reads(label))
+                continue
             checks.append(Check(label, FAIL, f"no answer at {bus_cfg.baudrate} baud, Protocol "
                                 f"{bus_cfg.protocol:.1f}",
                                 "check its cable and power; the scan below shows it if it is "
@@ -152,7 +155,10 @@ def servo_checks(port: PortHandler, config, calibration: Calibration | None) -> 
         checks.append(Check(label, OK, f"{m.name} at {bus_cfg.baudrate} baud, Protocol "
                             f"{bus_cfg.protocol:.1f}"))
         firmware.setdefault(m.name, {})[servo.id] = ping.firmware
-        checks += _health(bus, servo, label, joints.get(servo.id))
+        try:
+            checks += _health(bus, servo, label, joints.get(servo.id))
+        except CommError:  # it answers PING but not READ: Status Return Level 0
+            checks.append(_no_reads(label))
     for name, versions in firmware.items():
         if len(set(versions.values())) > 1:
             listed = ", ".join(f"ID {sid}: {v}" for sid, v in sorted(versions.items()))
@@ -163,6 +169,12 @@ def servo_checks(port: PortHandler, config, calibration: Calibration | None) -> 
             checks.append(Check(f"firmware {name}", OK,
                                 f"{next(iter(versions.values()))} on all {len(versions)}"))
     return checks
+
+
+def _no_reads(label: str) -> Check:
+    return Check(f"{label} registers", FAIL, "answers a ping but no read",
+                 "set its Status Return Level to 2 with Dynamixel Wizard (armctl needs a status "
+                 "for every instruction)")
 
 
 def _health(bus, servo, label: str, joint) -> list[Check]:
@@ -211,6 +223,13 @@ def _health(bus, servo, label: str, joint) -> list[Check]:
                          "`armctl doctor --fix` writes them from the calibration (armctl "
                          "also does whenever it turns torque on); a servo that keeps other "
                          "limits after that has its EEPROM locked: power-cycle it"))
+    level = read("Status Return Level")
+    if level is not None:
+        found = {0: "0 (answers PING only)", 1: "1 (answers reads only)"}.get(level, str(level))
+        out.append(Check(f"{label} status level", OK, found) if level == 2 else
+                   Check(f"{label} status level", FAIL, found,
+                         "set Status Return Level to 2 with Dynamixel Wizard: armctl waits for "
+                         "the status of every write, so each one would time out"))
     delay = read("Return Delay Time")
     if delay is not None:
         found = f"{delay} ({delay * 2} µs before every status)"

@@ -135,14 +135,14 @@ def test_cli_doctor_prints_one_table_and_exits_1_on_a_failure(capsys):
     assert main(["doctor", "--config", AX12A]) == 1
     out = capsys.readouterr().out
     assert out.splitlines()[0].split() == ["check", "result", "found"]
-    assert "6 of 22 checks failed" in out and "fix: `armctl doctor --fix`" in out
+    assert "6 of 25 checks failed" in out and "fix: `armctl doctor --fix`" in out
 
 
 def test_cli_doctor_fix_then_passes(capsys):
     assert main(["doctor", "--config", XL430, "--fix"]) == 0
     out = capsys.readouterr().out
     assert "fixed servo ID 1: Return Delay Time := 0" in out
-    assert "all 22 checks passed" in out
+    assert "all 25 checks passed" in out
 
 
 def test_cli_doctor_on_a_missing_device_names_the_fix(tmp_path, capsys):
@@ -161,3 +161,14 @@ def test_setup_and_doctor_take_the_port_lock(capsys):
         assert main(["doctor", "--config", XL430, "--port", os.devnull]) == 1
         out = capsys.readouterr().out
         assert f"open {os.devnull}" in out and "in use by another armctl" in out
+
+
+def test_a_servo_that_answers_only_pings_or_reads_is_named(healthy):
+    config, arm = healthy
+    chain = arm.port.chain
+    chain.servo(1).set_value("Status Return Level", 1)
+    chain.servo(2).set_value("Status Return Level", 0)
+    bad = failures(bus_checks(arm.port, config, arm.calibration))
+    assert bad["ID 1 (upper) status level"].found == "1 (answers reads only)"
+    assert bad["ID 2 (fore) registers"].found == "answers a ping but no read"
+    assert "Status Return Level to 2" in bad["ID 2 (fore) registers"].fix
