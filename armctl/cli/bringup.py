@@ -126,7 +126,10 @@ def cmd_doctor(args: argparse.Namespace) -> int:
         else:
             try:
                 if args.fix:
-                    _fix(port, config, calibration)
+                    try:
+                        _fix(port, config, calibration)
+                    except ArmctlError as exc:
+                        checks.append(Check("fix", FAIL, str(exc), "see the checks below"))
                 checks += servo_checks(port, config, calibration)
                 if not args.no_scan:
                     checks += scan_checks(port, config)

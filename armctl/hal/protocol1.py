@@ -341,6 +341,19 @@ class Protocol1Arm(JointArm):
         return [("Return Delay Time", 0), ("CW Angle Limit", j.min_tick),
                 ("CCW Angle Limit", j.max_tick)]
 
+    def configure(self) -> None:
+        """As `JointArm.configure`, first refusing a servo whose EEPROM is locked (Lock (47) is
+        1 until a power cycle, e-manual) with that said, not as the bare refusal it answers."""
+        changes = self.eeprom_changes()
+        for sid in sorted({sid for sid, _, _ in changes}):
+            m = self.models[sid]
+            if m.has_item("Lock") and self.bus.read(sid, m.item("Lock"), "a read of Lock"):
+                names = ", ".join(name for i, name, _ in changes if i == sid)
+                raise HardwareError(
+                    f"{self.bus.name(sid)} has its EEPROM locked (Lock is 1) and needs {names} "
+                    "written; power-cycle it (the lock lasts until then) and start again")
+        super().configure()
+
     def set_profile(self, max_speed: float, max_accel: float) -> None:
         """Moving Speed (32) from ``max_speed``; Protocol 1.0 servos take no acceleration limit
         (MX's Goal Acceleration aside), so the controller's own ``max_accel`` is the only one."""

@@ -237,3 +237,12 @@ def test_bench_bus_counts_the_protocol_1_minimum_per_cycle(model, minimum, trips
     assert result.round_trips == trips and result.handler == "Protocol1PacketHandler"
     assert set(result.wire_us_per_cycle) == {"1M"}  # neither runs at 4 Mbaud
     assert result.wire_us_per_cycle["1M"] == pytest.approx(minimum * 10.0)
+
+
+def test_a_locked_eeprom_is_named_with_the_way_out(ax) -> None:
+    servo(ax, 2).set_value("Lock", 1)
+    with pytest.raises(HardwareError, match=r"servo ID 2 \(joint 'fore'\) has its EEPROM locked "
+                                            r"\(Lock is 1\) and needs Return Delay Time, CW "
+                                            r"Angle Limit, CCW Angle Limit written; power-cycle"):
+        ax.enable()
+    assert not any(servo(ax, i).torque_enabled for i in ax.ids)
