@@ -21,14 +21,13 @@ from pathlib import Path
 
 from dynamixel_sdk import PortHandler
 
-from armctl.errors import ArmctlError, CommError
+from armctl.errors import CommError
 from armctl.hal.bus import decode_hardware_error
 from armctl.hal.calibration import Calibration
 from armctl.hal.discovery import STANDARD_BAUDS, Found, answers, probe_bus, protocols_for, scan
 from armctl.hal.port import SYSFS_USB_SERIAL, adapter_latency_ms
 from armctl.hal.protocol1 import PROTOCOL as PROTOCOL1
 from armctl.hal.protocol1 import decode_error, item_named
-from armctl.servo_models import model_by_number
 
 OK, FAIL, SKIP = "ok", "FAIL", "skip"
 HOT_MARGIN_C = 10  # a servo within this of its Temperature Limit is about to shut down
@@ -117,13 +116,6 @@ def host_checks(bus, sysfs: Path = SYSFS_USB_SERIAL) -> list[Check]:
 # ---- the servos ------------------------------------------------------------------------------
 
 
-def _model_name(number: int) -> str:
-    try:
-        return model_by_number(number).name
-    except ArmctlError:
-        return f"model number {number}"
-
-
 def servo_checks(port: PortHandler, config, calibration: Calibration | None) -> list[Check]:
     """Per configured servo at the configured baud rate and protocol: answers, model, firmware,
     input voltage, temperature, hardware errors, EEPROM limits, Return Delay Time."""
@@ -147,7 +139,7 @@ def servo_checks(port: PortHandler, config, calibration: Calibration | None) -> 
                                 "at another baud rate or ID (then run `armctl setup`)"))
             continue
         if ping.model_number != m.number:
-            checks.append(Check(label, FAIL, f"answers as {_model_name(ping.model_number)}, "
+            checks.append(Check(label, FAIL, f"answers as {ping.model_name}, "
                                 f"the config says {m.name}",
                                 f"put a {m.name} on link {servo.link!r}, or fix "
                                 f"servos[{i}].model"))

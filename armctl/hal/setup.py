@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 from dynamixel_sdk import PortHandler
 
-from armctl.errors import ArmctlError, CommError, HardwareError
+from armctl.errors import CommError, HardwareError
 from armctl.hal.calibrate import _answer
 from armctl.hal.discovery import (
     STANDARD_BAUDS,
@@ -37,7 +37,7 @@ from armctl.hal.discovery import (
     protocols_for,
     scan_everywhere,
 )
-from armctl.servo_models import baud_register, model_by_number
+from armctl.servo_models import baud_register
 
 
 @dataclass(frozen=True)
@@ -53,13 +53,6 @@ class SetupStep:
         unchanged = self.before.id == self.id and self.before.baudrate == self.baudrate
         became = "already set" if unchanged else f"now ID {self.id} at {self.baudrate} baud"
         return f"{self.before.describe()}: {became}, verified"
-
-
-def _name(number: int) -> str:
-    try:
-        return model_by_number(number).name
-    except ArmctlError:
-        return f"model number {number}"
 
 
 def find_single(port: PortHandler, model, bauds: dict[float, Sequence[int]] | None = None
@@ -98,7 +91,7 @@ def setup_servo(port: PortHandler, servo, protocol: float, baudrate: int,
             f"Wizard 2.0 (firmware recovery) or set bus.protocol: {found.protocol:.1f}")
     if found.ping.model_number != model.number:
         raise HardwareError(
-            f"found {_name(found.ping.model_number)} ({found.describe()}), but the config's "
+            f"found {found.ping.model_name} ({found.describe()}), but the config's "
             f"servo for link {servo.link!r} is {model.name}; connect the right servo, or fix the "
             "config's servos list")
     bus = probe_bus(port, found.protocol, found.baudrate, retries=3)
@@ -121,7 +114,7 @@ def setup_servo(port: PortHandler, servo, protocol: float, baudrate: int,
                         "power-cycle the servo and run setup again") from None
     if ping.model_number != model.number:
         raise HardwareError(f"after setup, ID {servo.id} answers as "
-                            f"{_name(ping.model_number)}, not {model.name}")
+                            f"{ping.model_name}, not {model.name}")
     return SetupStep(servo.link, found, servo.id, baudrate)
 
 
@@ -139,7 +132,7 @@ def verify_arm(port: PortHandler, servos, protocol: float, baudrate: int) -> lis
             continue
         if ping.model_number != servo.model.number:
             problems.append(f"ID {servo.id} (link {servo.link!r}) is "
-                            f"{_name(ping.model_number)}, not {servo.model.name}")
+                            f"{ping.model_name}, not {servo.model.name}")
         elif answers(bus, servo.id) > 1:
             problems.append(f"ID {servo.id} (link {servo.link!r}) answers more than once: two "
                             "servos share it")
