@@ -87,7 +87,13 @@ def scan_everywhere(port: PortHandler, protocols: Sequence[float],
 
 def answers(bus: Bus, dxl_id: int) -> int:
     """How many servos answer a PING to ``dxl_id``: the statuses until the bus goes quiet, a
-    corrupt one counting as two (colliding answers garble each other on a real bus)."""
+    corrupt one counting as two (colliding answers garble each other on a real bus). More than
+    one must be seen twice in a row: one noisy status is not a second servo."""
+    count = _answers_once(bus, dxl_id)
+    return count if count <= 1 else min(count, _answers_once(bus, dxl_id))
+
+
+def _answers_once(bus: Bus, dxl_id: int) -> int:
     protocol = getattr(bus, "protocol", 2.0)
     if protocol == PROTOCOL1:
         packet = [0] * 6

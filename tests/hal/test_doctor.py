@@ -172,3 +172,20 @@ def test_a_servo_that_answers_only_pings_or_reads_is_named(healthy):
     assert bad["ID 1 (upper) status level"].found == "1 (answers reads only)"
     assert bad["ID 2 (fore) registers"].found == "answers a ping but no read"
     assert "Status Return Level to 2" in bad["ID 2 (fore) registers"].fix
+
+
+def test_one_corrupt_status_is_not_a_second_servo():
+    """A corrupt status counts as two servos colliding; noise (5 % of statuses here) must not:
+    a second answer has to be seen on two pings in a row."""
+    from armctl.hal.discovery import _answers_once, answers, probe_bus
+    from armctl.sim.faults import Faults
+
+    config = load_config(XL430, require_calibration=False)
+    port = open_port("sim", latency_timer_ms=1.0,
+                     servos=[(s.id, s.model.name) for s in config.servos])
+    bus = probe_bus(port, 2.0, 1_000_000)
+    port.chain.set_faults(Faults(corrupt_status=0.05, seed=1))
+    single = [_answers_once(bus, 2) for _ in range(100)]
+    port.chain.set_faults(Faults(corrupt_status=0.05, seed=1))
+    assert single.count(2) > 0  # one ping alone would have reported a shared ID
+    assert [answers(bus, 2) for _ in range(100)] == [1] * 100
