@@ -76,10 +76,6 @@ def decode_error(error: int) -> tuple[str, ...]:
     return protocol1_error_names(error) + (("unknown bit 0x80",) if error & 0x80 else ())
 
 
-def packet_handler() -> Protocol1PacketHandler:
-    return Protocol1PacketHandler()
-
-
 def uses_bulk_read(model: ServoModel) -> bool:
     """MX servos answer BULK READ; AX servos do not (e-manual Protocol 1.0 "Bulk Read": MX
     series only; the simulator's chain decides by the same name test)."""
@@ -138,7 +134,7 @@ class Protocol1Bus(Bus):
                  labels: Mapping[int, str] | None = None,
                  models: Mapping[int, ServoModel] | None = None) -> None:
         super().__init__(port, retries=retries,
-                         handler=handler if handler is not None else packet_handler(),
+                         handler=handler if handler is not None else Protocol1PacketHandler(),
                          labels=labels, models=models)
 
     def check_error(self, dxl_id: int, error: int, what: str) -> None:
@@ -183,10 +179,12 @@ class Protocol1Bus(Bus):
             return None, result, error
 
         self._attempt(dxl_id, "a ping", exchange)
-        data, _ = self.read_bytes_with_error(dxl_id, MODEL_NUMBER.address, 3,
+        span = FIRMWARE_VERSION.address + FIRMWARE_VERSION.size - MODEL_NUMBER.address
+        data, _ = self.read_bytes_with_error(dxl_id, MODEL_NUMBER.address, span,
                                              "a read of Model Number")
-        number = decode(data, 0, 2)
-        return PingResult(dxl_id, number, data[2], _model_or_none(number))
+        number = decode(data, 0, MODEL_NUMBER.size)
+        firmware = decode(data, FIRMWARE_VERSION.address - MODEL_NUMBER.address, 1)
+        return PingResult(dxl_id, number, firmware, _model_or_none(number))
 
     def scan(self, ids: Iterable[int] | None = None, *,
              expected: Iterable[int] = ()) -> tuple[PingResult, ...]:
