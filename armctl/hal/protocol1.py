@@ -156,17 +156,18 @@ class Protocol1Bus(Bus):
         _, error = self.read_with_error(dxl_id, MODEL_NUMBER, "a read of Model Number")
         return decode_error(error)
 
-    def read_with_error(self, dxl_id: int, item: ControlItem, what: str) -> tuple[int, int]:
-        """A register and the status's error byte, unchecked (for health reports)."""
-        data, error = self._attempt(
-            dxl_id, what, lambda: self.ph.readTxRx(self.port, dxl_id, item.address, item.size))
-        return decode(list(data), 0, item.size), error
-
     def read_bytes_with_error(self, dxl_id: int, address: int, length: int,
                               what: str) -> tuple[list[int], int]:
+        """``length`` bytes from ``address`` and the status's error byte, unchecked: the
+        per-servo reads of a cycle check it themselves, health reports decode it."""
         data, error = self._attempt(
             dxl_id, what, lambda: self.ph.readTxRx(self.port, dxl_id, address, length))
         return list(data), error
+
+    def read_with_error(self, dxl_id: int, item: ControlItem, what: str) -> tuple[int, int]:
+        """A register and the status's error byte, unchecked."""
+        data, error = self.read_bytes_with_error(dxl_id, item.address, item.size, what)
+        return decode(data, 0, item.size), error
 
     def ping(self, dxl_id: int) -> PingResult:
         """PING (the one instruction a servo answers at Status Return Level 0), then one READ
