@@ -41,8 +41,8 @@ _TERMIOS_BAUD = {
 _TCGETS2 = 0x802C542A
 _TERMIOS2_SIZE = 44
 _OSPEED_OFFSET = 40
-_SPIN_S = 0.002  # sleep until this close to a paced deadline, then spin (a wake-up
-# on a loaded machine can take a millisecond; a 1 Mbaud cycle is about one)
+_SPIN_S = 0.0002  # sleep until this close to a paced deadline, then spin (longer spins
+# starve a busy-polling client on a shared 2-core machine)
 
 
 def _sleep_until(deadline: float) -> None:
@@ -75,6 +75,7 @@ class PtyServer:
         self.path = os.ttyname(self._slave)
         self._stop = threading.Event()
         self._serving = False
+        self._line_free_at = 0.0  # paced: when the last byte put on the "wire" has arrived
         self.packets_out = 0
 
     def stop(self) -> None:
@@ -106,9 +107,13 @@ class PtyServer:
         byte_s = 10.0 / baudrate if (self.pace and baudrate) else 0.0
         with self.lock:
             replies = self.chain.handle(data, baudrate=baudrate)
-        t = received + len(data) * byte_s  # the instruction's last byte is in
+        # The instruction's last byte is in; it could not start before the line was free (a
+        # sync write followed at once by a sync read queues behind it, as on a wire).
+        t = max(received, self._line_free_at) + len(data) * byte_s
+        self._line_free_at = t
         for reply in replies:
             t += reply.delay_s + len(reply.data) * byte_s
+            self._line_free_at = t
             if self.pace:
                 _sleep_until(t)
             elif reply.delay_s > 0:
