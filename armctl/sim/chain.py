@@ -285,7 +285,17 @@ class SimChain:
             others = [s for s in listeners if s.id != pid]
             replies = [r for s in sharing for r in self._dispatch_to([s, *others], packet)]
             return [_collide(replies)] if replies else []
-        return self._dispatch_to(listeners, packet)
+        replies = self._dispatch_to(listeners, packet)
+        if pid == BROADCAST_ID and len({r.servo_id for r in replies}) < len(replies):
+            # A broadcast PING's answers come in ID order: servos sharing an ID answer at once.
+            merged: list[list[StatusReply]] = []
+            for reply in replies:
+                if merged and merged[-1][0].servo_id == reply.servo_id:
+                    merged[-1].append(reply)
+                else:
+                    merged.append([reply])
+            replies = [_collide(group) if len(group) > 1 else group[0] for group in merged]
+        return replies
 
     def _dispatch_to(self, listeners: list[SimServo], packet: Packet) -> list[StatusReply]:
         by_id: dict[int, SimServo] = {}

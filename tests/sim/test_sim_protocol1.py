@@ -213,3 +213,4 @@ def test_factory_fresh_servos_share_id_1_and_collide() -> None:
     chain.disconnect(1)
     assert ph.ping(port, 1)[1] == COMM_RX_TIMEOUT
     assert [s.id for s in chain.servos] == [2, 1, 1]
+

@@ -179,3 +179,14 @@ def test_hand_rejects_nonsense() -> None:
         Hand(period_s=0.0)
     with pytest.raises(ValueError, match="amplitude"):
         Hand(amplitude_rad=math.nan)
+
+
+def test_factory_fresh_x_series_collide_on_a_broadcast_ping_too() -> None:
+    chain = SimChain.factory_fresh(["XL430-W250", "XL430-W250"])
+    port = SimPortHandler(chain)
+    assert port.openPort() and port.baudrate == 57600  # X-series factory rate
+    found, _ = ph.broadcastPing(port)
+    assert 1 not in (found or {})  # two answers on top of each other: no clean ID 1
+    assert ph.ping(port, 1)[1] != COMM_SUCCESS
+    chain.disconnect(1)
+    assert ph.broadcastPing(port)[0] == {1: [1060, 52]}
