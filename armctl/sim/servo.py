@@ -683,7 +683,9 @@ class SimServo:
         if not self._drives() or not moving_mode:
             self._vel = 0.0
             self._acc = 0.0
-            if not self._drives() and self.hand is not None and self.hand.moves(self.id):
+            if self._drives():
+                self._limp = None  # held (a mode that does not move): a later limp starts anew
+            elif self.hand is not None and self.hand.moves(self.id):
                 if self._limp is None:
                     self._limp = (self._t, self._pos)
                 since, start = self._limp
