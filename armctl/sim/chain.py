@@ -285,7 +285,17 @@ class SimChain:
             others = [s for s in listeners if s.id != pid]
             replies = [r for s in sharing for r in self._dispatch_to([s, *others], packet)]
             return [_collide(replies)] if replies else []
-        return self._dispatch_to(listeners, packet)
+        replies = self._dispatch_to(listeners, packet)
+        if pid == BROADCAST_ID and len({r.servo_id for r in replies}) < len(replies):
+            # A broadcast PING's answers come in ID order: servos sharing an ID answer at once.
+            merged: list[list[StatusReply]] = []
+            for reply in replies:
+                if merged and merged[-1][0].servo_id == reply.servo_id:
+                    merged[-1].append(reply)
+                else:
+                    merged.append([reply])
+            replies = [_collide(group) if len(group) > 1 else group[0] for group in merged]
+        return replies
 
     def _dispatch_to(self, listeners: list[SimServo], packet: Packet) -> list[StatusReply]:
         by_id: dict[int, SimServo] = {}
@@ -477,15 +487,21 @@ class SimChain:
         params = packet.params
         if packet.packet_id != BROADCAST_ID or len(params) < 4:
             return []
-        address, length = _u16(params, 0), _u16(params, 2)
-        stride = 1 + length
-        if length == 0 or (len(params) - 4) % stride:
-            return []
-        for i in range(4, len(params), stride):
-            servo = by_id.get(params[i])
-            if servo is not None:
-                servo.write(address, bytes(params[i + 1 : i + stride]))
+        self.sync_write_entries(by_id, _u16(params, 0), _u16(params, 2), bytes(params[4:]))
         return []
+
+    @staticmethod
+    def sync_write_entries(by_id: Mapping[int, SimServo], address: int, length: int,
+                           entries: bytes) -> None:
+        """SYNC WRITE's (ID, ``length`` data bytes) entries, both protocols: each servo present
+        writes its bytes at ``address``; a malformed list is ignored whole."""
+        stride = 1 + length
+        if length == 0 or len(entries) % stride:
+            return
+        for i in range(0, len(entries), stride):
+            servo = by_id.get(entries[i])
+            if servo is not None:
+                servo.write(address, entries[i + 1 : i + stride])
 
     def _bulk_write(self, packet, _addressed, by_id):
         params = packet.params
