@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 from dynamixel_sdk import COMM_RX_CORRUPT, COMM_SUCCESS, INST_PING, PortHandler
 
-from armctl.errors import CommError, InputError
-from armctl.hal.bus import Bus, PingResult, lost_port
+from armctl.errors import CommError, HardwareError, InputError
+from armctl.hal.bus import Bus, PingResult, _model_or_none, lost_port
 from armctl.hal.protocol1 import PROTOCOL as PROTOCOL1
 from armctl.hal.protocol1 import make_bus
 from armctl.servo_models import ServoModel, known_models
@@ -66,12 +66,35 @@ def probe_bus(port: PortHandler, protocol: float, baudrate: int, retries: int = 
     return make_bus(protocol, port, retries=retries)
 
 
+class Collision(HardwareError):
+    """The answers at one baud rate garbled each other twice in a row: servos share an ID."""
+
+    def __init__(self, baudrate: int, protocol: float) -> None:
+        super().__init__(f"more than one servo answers at {baudrate} baud, Protocol "
+                         f"{protocol:.1f} (their answers collide: they share an ID)")
+        self.baudrate = baudrate
+        self.protocol = protocol
+
+
 def scan(port: PortHandler, protocol: float, baudrate: int,
          ids: Iterable[int] | None = None) -> list[Found]:
-    """Every servo answering at ``baudrate`` in ``protocol`` (a broadcast ping in 2.0, one
-    PING per ID in 1.0)."""
+    """Every servo answering at ``baudrate`` in ``protocol``: one PING per ID in 1.0; in 2.0 a
+    broadcast ping, whose answers come in ID order, so servos sharing an ID answer at once and
+    garble each other (`Collision` when that happens twice: once may be noise)."""
     bus = probe_bus(port, protocol, baudrate)
-    return [Found(baudrate, protocol, ping) for ping in bus.scan(ids)]
+    if protocol == PROTOCOL1 or ids is not None:
+        return [Found(baudrate, protocol, ping) for ping in bus.scan(ids)]
+    for _ in range(2):
+        port.is_using = False
+        try:
+            data, result = bus.ph.broadcastPing(port)
+        except OSError as exc:
+            raise lost_port(port, exc) from None
+        if result != COMM_RX_CORRUPT:
+            return [Found(baudrate, protocol, PingResult(i, number, firmware,
+                                                         _model_or_none(number)))
+                    for i, (number, firmware) in sorted(data.items())]
+    raise Collision(baudrate, protocol)
 
 
 def scan_everywhere(port: PortHandler, protocols: Sequence[float],

@@ -24,7 +24,15 @@ from dynamixel_sdk import PortHandler
 from armctl.errors import CommError
 from armctl.hal.bus import decode_hardware_error
 from armctl.hal.calibration import Calibration
-from armctl.hal.discovery import STANDARD_BAUDS, Found, answers, probe_bus, protocols_for, scan
+from armctl.hal.discovery import (
+    STANDARD_BAUDS,
+    Collision,
+    Found,
+    answers,
+    probe_bus,
+    protocols_for,
+    scan,
+)
 from armctl.hal.port import SYSFS_USB_SERIAL, adapter_latency_ms
 from armctl.hal.protocol1 import PROTOCOL as PROTOCOL1
 from armctl.hal.protocol1 import decode_error, item_named
@@ -130,7 +138,13 @@ def servo_checks(port: PortHandler, config, calibration: Calibration | None) -> 
         try:
             ping = bus.ping(servo.id)
         except CommError:
-            if answers(bus, servo.id):  # a Protocol 1.0 ping reads the model number too
+            count = answers(bus, servo.id)
+            if count > 1:
+                checks.append(Check(label, FAIL, "answered by more than one servo (their "
+                                    "answers collide)", "connect the servos one at a time and "
+                                    "run `armctl setup`"))
+                continue
+            if count:  # it answers PING, not READ (a Protocol 1.0 ping reads the model too)
                 checks.append(_no_reads(label))
                 continue
             checks.append(Check(label, FAIL, f"no answer at {bus_cfg.baudrate} baud, Protocol "
@@ -243,17 +257,24 @@ def scan_checks(port: PortHandler, config,
         protocols += [p for p in protocols_for(s.model) if p not in protocols]
     wanted = {s.id: s for s in config.servos}
     strays: list[Found] = []
+    checks = []
     for protocol in protocols:
         for baud in sorted(set(rates[protocol]) | {bus_cfg.baudrate}):
-            for found in scan(port, protocol, baud):
+            try:
+                answered = scan(port, protocol, baud)
+            except Collision as exc:
+                checks.append(Check(f"scan {baud} baud, Protocol {protocol:.1f}", FAIL, str(exc),
+                                    "connect the servos one at a time and run `armctl setup`"))
+                continue
+            for found in answered:
                 home = protocol == bus_cfg.protocol and baud == bus_cfg.baudrate
                 if not (home and found.id in wanted):
                     strays.append(found)
-    checks = [Check(f"scan {f.describe()}", FAIL, "not part of the arm (not where the config "
-                    f"looks: {bus_cfg.baudrate} baud, Protocol {bus_cfg.protocol:.1f}, IDs "
-                    f"{', '.join(str(i) for i in wanted)})",
-                    "give it its ID and baud rate with `armctl setup` (one servo connected), "
-                    "or unplug it") for f in strays]
+    checks += [Check(f"scan {f.describe()}", FAIL, "not part of the arm (not where the config "
+                     f"looks: {bus_cfg.baudrate} baud, Protocol {bus_cfg.protocol:.1f}, IDs "
+                     f"{', '.join(str(i) for i in wanted)})",
+                     "give it its ID and baud rate with `armctl setup` (one servo connected), "
+                     "or unplug it") for f in strays]
     bus = probe_bus(port, bus_cfg.protocol, bus_cfg.baudrate)
     for sid in wanted:
         if answers(bus, sid) > 1:

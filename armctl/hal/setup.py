@@ -31,6 +31,7 @@ from armctl.errors import CommError, HardwareError
 from armctl.hal.calibrate import _answer
 from armctl.hal.discovery import (
     STANDARD_BAUDS,
+    Collision,
     Found,
     answers,
     probe_bus,
@@ -58,7 +59,11 @@ class SetupStep:
 def find_single(port: PortHandler, model, bauds: dict[float, Sequence[int]] | None = None
                 ) -> Found:
     """The one servo on the bus, wherever it is; HardwareError for none or several."""
-    found = scan_everywhere(port, protocols_for(model), bauds)
+    try:
+        found = scan_everywhere(port, protocols_for(model), bauds)
+    except Collision as exc:
+        raise HardwareError(f"{exc}; connect only the one to set up, then run setup "
+                            "again") from None
     if not found:
         rates = bauds or STANDARD_BAUDS
         tried = ", ".join(f"Protocol {p:.1f} at {', '.join(str(b) for b in rates[p])}"

@@ -103,6 +103,21 @@ def test_two_servos_sharing_an_id_are_found():
     port.chain = SimChain(servos, clock, shared_ids=True)
     bad = failures(bus_checks(port, config, None))
     assert bad["scan ID 2"].found == "answered by more than one servo"
+    assert bad["ID 2 (fore)"].found == "answered by more than one servo (their answers collide)"
+
+
+def test_new_servos_left_on_the_bus_collide_and_are_named():
+    config = load_config(XL430, require_calibration=False)
+    port = open_port("sim", latency_timer_ms=1.0,
+                     servos=[(s.id, s.model.name) for s in config.servos])
+    clock = port.chain.clock
+    fresh = SimChain.factory_fresh(["XL430-W250"] * 2, clock=clock)  # ID 1 at 57600, twice
+    port.chain = SimChain(list(port.chain.servos) + list(fresh.servos), clock, shared_ids=True)
+    bad = failures(bus_checks(port, config, None))
+    collision = bad["scan 57600 baud, Protocol 2.0"]
+    assert collision.found.startswith("more than one servo answers at 57600 baud")
+    assert "armctl setup" in collision.fix
+    assert "ID 1 (upper)" not in bad  # the arm's own ID 1 at 1 Mbaud is fine
 
 
 def test_the_latency_timer_is_read_from_sysfs(tmp_path):

@@ -66,7 +66,8 @@ def test_an_mx_servo_on_protocol_1_firmware_gets_its_id_and_baud(config_factory)
 def test_two_servos_sharing_id_1_are_refused_and_nothing_is_written():
     config = load_config("config/xl430_3link.yaml", require_calibration=False)
     port, chain = bench(config)
-    with pytest.raises(HardwareError, match="more than one servo answers as ID 1 at 57600"):
+    with pytest.raises(HardwareError, match=r"more than one servo answers at 57600 baud, "
+                                            r"Protocol 2\.0 \(their answers collide"):
         run_setup(port, config, ENTER, lambda s: None, lambda place: chain.connect_only(0, 1))
     assert [(s.id, s.baudrate) for s in chain.servos] == [(1, 57600)] * 3
 
