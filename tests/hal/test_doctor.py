@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 
 import pytest
 
@@ -204,3 +205,28 @@ def test_one_corrupt_status_is_not_a_second_servo():
     port.chain.set_faults(Faults(corrupt_status=0.05, seed=1))
     assert single.count(2) > 0  # one ping alone would have reported a shared ID
     assert [answers(bus, 2) for _ in range(100)] == [1] * 100
+
+
+@pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs a POSIX pty")
+def test_cli_doctor_over_a_real_serial_device_names_a_hot_servo(capsys):
+    import threading
+
+    from armctl.sim.clock import WallClock
+    from armctl.sim.pty_server import PtyServer
+
+    config = load_config(XL430, require_calibration=False)
+    chain = SimChain.from_servos([(s.id, s.model.name) for s in config.servos],
+                                 clock=WallClock())
+    chain.servo(3).set_temperature(chain.servo(3).value("Temperature Limit") - 3)
+    server = PtyServer(chain)
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_s": 0.005}, daemon=True)
+    thread.start()
+    try:
+        assert main(["doctor", "--config", XL430, "--port", server.path, "--no-scan"]) == 1
+    finally:
+        server.stop()
+        thread.join(timeout=5)
+    out = capsys.readouterr().out
+    assert f"port {server.path}" in out and "exists, readable and writable" in out
+    assert re.search(r"ID 3 \(hand\) temperature +FAIL +69 °C \(shuts down at 72 °C\)", out)
+    assert "fix: let it cool" in out and re.search(r"ID 1 \(upper\) temperature +ok", out)
