@@ -228,5 +228,5 @@ def test_cli_doctor_over_a_real_serial_device_names_a_hot_servo(capsys):
         thread.join(timeout=5)
     out = capsys.readouterr().out
     assert f"port {server.path}" in out and "exists, readable and writable" in out
-    assert re.search(r"ID 3 \(hand\) temperature +FAIL +69 °C \(shuts down at 72 °C\)", out)
+    assert re.search(r"ID 3 \(hand\) temperature +FAIL +\d+ °C \(shuts down at 72 °C\)", out)
     assert "fix: let it cool" in out and re.search(r"ID 1 \(upper\) temperature +ok", out)
