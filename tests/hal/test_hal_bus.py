@@ -117,3 +117,17 @@ def test_a_terminal_error_from_a_vanished_adapter_is_a_comm_error(monkeypatch) -
     monkeypatch.setattr(bus.port, "clearPort", gone)
     with pytest.raises(CommError, match="lost the port .*Input/output error"):
         reader.read()
+
+
+def test_scan_finds_every_expected_servo_through_lost_statuses() -> None:
+    """A lost status must not hide a servo: the broadcast ping is repeated while one of the
+    expected IDs is missing, then those are pinged alone."""
+    for seed in range(20):
+        bus = sim_bus(drop_status=0.3, seed=seed)
+        assert [p.id for p in bus.scan(expected=(1, 2))] == [1, 2], seed
+
+
+def test_scan_without_expectations_is_one_broadcast_ping() -> None:
+    bus = sim_bus(unplugged=frozenset({2}))
+    assert [p.id for p in bus.scan(expected=())] == [1]
+    assert [p.id for p in bus.scan(expected=(1, 2))] == [1]  # 2 never answers: not made up

@@ -160,3 +160,19 @@ def test_scan_reboot_clears_a_hardware_error(monkeypatch, capsys) -> None:
     assert main(["scan", "--port", "sim", "--reboot", "2"]) == 0
     assert "rebooted servo ID 2" in capsys.readouterr().out
     assert opened[0].chain.servo(2).hardware_error == 0
+
+
+def test_scan_exits_1_naming_a_configured_servo_that_did_not_answer(monkeypatch, capsys) -> None:
+    from armctl.hal import port as port_module
+
+    real = port_module.open_locked
+
+    def without_3(*args, **kwargs):
+        kwargs["servos"] = [s for s in kwargs["servos"] if s[0] != 3]
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(port_module, "open_locked", without_3)
+    assert main(["scan", "--port", "sim"]) == 1
+    out, err = capsys.readouterr()
+    assert "2 servos" in out
+    assert "expects servo ID 3, which did not answer" in err and err.count("\n") == 1
