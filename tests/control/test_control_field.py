@@ -67,7 +67,8 @@ def test_the_commanded_stream_keeps_speed_accel_and_jerk_limits(tmp_path):
     assert start["event"] == "start" and start["max_jerk"] == [c.max_jerk] * 3
     assert records[-1]["event"] == "stop" and records[-1]["reason"] == "done"
     assert any(r.get("event") == "plan" for r in records)  # a detour was planned and followed
-    cycles = [r for r in records if "cycle" in r and "refused" not in r]
+    cycles = [r for r in records if "cycle" in r]
+    assert not [r for r in cycles if "refused" in r]  # the guard never had to stop it dead
     q = np.array([r["command"] for r in cycles])
     dt = 1.0 / c.rate_hz
     tick = 2 * math.pi / 4096
