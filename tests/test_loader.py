@@ -180,9 +180,11 @@ def test_render_answers_a_bad_log_with_a_log_message(capsys, tmp_path, name, tex
 def test_numbers_yaml_users_write_are_accepted_in_problem_files(tmp_path):
     path = tmp_path / "p.yaml"
     path.write_text("arm: {links: [0.1, 0.1]}\ntargets: [{position: [0.1, 0.1]}]\n"
-                    "solver: {tolerance: 1e-4, plan_time: 1e2}\n", encoding="utf-8")
+                    "solver: {tolerance: 1e-4, rest_step: 1E-7, damping: 5e-2}\n",
+                    encoding="utf-8")
     (problem,) = load_problems(path)
-    assert problem.solver.tolerance == 1e-4 and problem.solver.plan_time == 100.0
+    assert problem.solver.tolerance == 1e-4 and problem.solver.rest_step == 1e-7
+    assert problem.solver.damping == 0.05
 
 
 def test_a_scene_saved_as_json_keeps_working(tmp_path):
