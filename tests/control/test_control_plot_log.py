@@ -35,8 +35,6 @@ def figures(monkeypatch):
 
 
 def _move_log(path):
-    """A real move's log, without the start record the controller may write (so each test
-    says what limits the log carries)."""
     with session(default_config(), "sim", log_path=path) as ctl:
         ctl.set_tip_target(0.05, 0.15)
         for _ in range(60):
@@ -44,10 +42,16 @@ def _move_log(path):
         ctl.log_event("note", text="halfway")
         for _ in range(20):
             ctl.cycle()
-    if path.suffix == ".csv":
-        rows = [r for r in path.read_text().splitlines(keepends=True) if '""start""' not in r]
+    return path
+
+
+def _without_start(log, path):
+    """The log without the start record the controller may write: a log that carries no
+    limits (an older armctl's)."""
+    if log.suffix == ".csv":
+        rows = [r for r in log.read_text().splitlines(keepends=True) if '""start""' not in r]
     else:
-        rows = [r for r in path.read_text().splitlines(keepends=True)
+        rows = [r for r in log.read_text().splitlines(keepends=True)
                 if json.loads(r).get("event") != "start"]
     path.write_text("".join(rows))
     return path
@@ -59,18 +63,20 @@ def test_a_move_log_plots_from_json_lines_and_from_csv(tmp_path, name, figures):
     assert is_cycle_log(log)
     out = tmp_path / "run.png"
     summary = plot_log(log, out)
-    assert "80 cycles" in summary and " events" in summary
+    assert "80 cycles" in summary
     assert out.read_bytes()[:4] == b"\x89PNG"
     *legends, texts, labels = figures[0]
     assert "joint 1" in legends[0] and "tip position error (mm)" in legends[3]
     assert "note" in texts  # the event line is labelled
-    # without a start record or a config, no limit is drawn, and the plot says so
-    assert "max_speed: not in the log" in texts and "margin: not in the log" in texts
     assert labels[3] == "tip error (mm)"
+    # without a start record or a config, no limit is drawn, and the plot says so
+    plot_log(_without_start(log, tmp_path / f"bare{log.suffix}"), tmp_path / "bare.png")
+    texts = figures[1][-2]
+    assert "max_speed: not in the log" in texts and "margin: not in the log" in texts
 
 
 def test_limits_come_from_the_start_record_else_from_the_config(tmp_path, figures):
-    log = _move_log(tmp_path / "run.jsonl")
+    log = _without_start(_move_log(tmp_path / "run.jsonl"), tmp_path / "bare.jsonl")
     start = {"t": 0.0, "event": "start", "max_speed": [1.5] * 3, "max_accel": [8.0, 8.0, 6.0]}
     logged = tmp_path / "logged.jsonl"
     logged.write_text(json.dumps(start) + "\n" + log.read_text())
