@@ -63,7 +63,7 @@ def test_a_move_log_plots_from_json_lines_and_from_csv(tmp_path, name, figures):
     assert is_cycle_log(log)
     out = tmp_path / "run.png"
     summary = plot_log(log, out)
-    assert "80 cycles" in summary
+    assert "80 cycles" in summary and "1 events" in summary
     assert out.read_bytes()[:4] == b"\x89PNG"
     *legends, texts, labels = figures[0]
     assert "joint 1" in legends[0] and "tip position error (mm)" in legends[3]
