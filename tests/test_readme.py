@@ -20,7 +20,7 @@ How a block is run:
   must contain the text; repeatable).
 - Lines that need hardware, root or a person are not run, and say so in the skip reason:
   serial devices (/dev/tty*, COM*), sudo, pip install, make, and the interactive commands
-  (teleop, calibrate, sim serve).
+  (teleop, calibrate, setup, ui, sim serve).
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ import os
 import re
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -44,7 +45,7 @@ FENCE = re.compile(r"^```([\w-]*)\s*$")
 MARKER = re.compile(r"^<!--\s*test:\s*(.*?)\s*-->\s*$")
 EXIT = re.compile(r"#.*\(exit (\d+)\b")
 NOT_HERE = re.compile(r"/dev/tty|/dev/pts|\bCOM\d|^\s*sudo\b|\bpip install\b|^\s*make\b|"
-                      r"armctl (teleop|calibrate|sim serve)\b")
+                      r"armctl (teleop|calibrate|setup|ui|sim serve)\b")
 LANGS = {"sh": "sh", "bash": "sh", "shell": "sh", "python": "python", "py": "python",
          "": "transcript"}
 TIMEOUT_S = 300
@@ -129,6 +130,12 @@ def _in_process(argv: list[str], cwd: Path) -> tuple[int, str, str]:
 
     out, err = io.StringIO(), io.StringIO()
     here = Path.cwd()
+
+    def too_long(signum, frame):
+        raise TimeoutError(f"`armctl {' '.join(argv)}` ran longer than {TIMEOUT_S} s")
+
+    previous = signal.signal(signal.SIGALRM, too_long)
+    signal.alarm(TIMEOUT_S)
     try:
         os.chdir(cwd)
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -137,6 +144,8 @@ def _in_process(argv: list[str], cwd: Path) -> tuple[int, str, str]:
             except SystemExit as exc:  # --help, --version, argparse errors
                 code = exc.code if isinstance(exc.code, int) else 0 if exc.code is None else 2
     finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
         os.chdir(here)
     return code, out.getvalue(), err.getvalue()
 
