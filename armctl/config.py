@@ -140,7 +140,7 @@ class ArmConfig:
 
 def read_yaml(path: Path) -> Any:
     """YAML from ``path`` through the one loader (size, encoding, YAML 1.2, duplicate keys)."""
-    return load_yaml(path, what="arm config")
+    return load_yaml(path, what="an arm config")
 
 
 def load_config(path: str | os.PathLike[str], *, require_calibration: bool | None = None

@@ -46,31 +46,31 @@ def _size(n: int) -> str:
 
 
 def read_bytes(path: str | os.PathLike[str], *, limit: int = MAX_DOCUMENT_BYTES,
-               what: str = "file") -> bytes:
+               what: str = "a file") -> bytes:
     """At most ``limit`` bytes of ``path``, or a one-line ConfigError (missing, a directory,
-    unreadable, too large). ``what`` names the kind of file in the messages."""
+    unreadable, too large). ``what`` names the kind of file, with its article ("an arm config")."""
     p = Path(path)
     try:
         with open(p, "rb") as fh:
             data = fh.read(limit + 1)
     except FileNotFoundError:
-        raise ConfigError(f"{p}: no such file; give the path of an existing {what}") from None
+        raise ConfigError(f"{p}: no such file; give the path of {what}") from None
     except IsADirectoryError:
-        raise ConfigError(f"{p}: is a directory; give the path of a {what}") from None
+        raise ConfigError(f"{p}: is a directory; give the path of {what}") from None
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read it ({exc.strerror or type(exc).__name__})") from None
     if len(data) > limit:
-        raise ConfigError(f"{p}: larger than {_size(limit)}; that is not a {what}")
+        raise ConfigError(f"{p}: larger than {_size(limit)}; that is not {what}")
     return data
 
 
 def read_text(path: str | os.PathLike[str], *, limit: int = MAX_DOCUMENT_BYTES,
-              what: str = "file") -> str:
+              what: str = "a file") -> str:
     """The file as text: UTF-8 (with or without a BOM), no NUL bytes, at most ``limit`` bytes."""
     data = read_bytes(path, limit=limit, what=what)
     nul = data.find(b"\0")
     if nul >= 0:
-        raise ConfigError(f"{path}: binary data (a NUL byte at offset {nul}); a {what} is text")
+        raise ConfigError(f"{path}: binary data (a NUL byte at offset {nul}); {what} is text")
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -218,12 +218,12 @@ def parse_json(text: str, where: str) -> Any:
         raise ConfigError(f"{where}: not valid JSON (nested too deeply)") from None
 
 
-def load_yaml(path: str | os.PathLike[str], *, what: str = "YAML file") -> Any:
+def load_yaml(path: str | os.PathLike[str], *, what: str = "a YAML file") -> Any:
     """A YAML file (None when it holds nothing)."""
     return parse_yaml(read_text(path, what=what), str(path))
 
 
-def load_document(path: str | os.PathLike[str], *, what: str = "problem file") -> Any:
+def load_document(path: str | os.PathLike[str], *, what: str = "a problem file") -> Any:
     """A `.json` file as JSON, anything else as YAML (YAML 1.2 reads JSON too)."""
     text = read_text(path, what=what)
     if Path(path).suffix.lower() == ".json":
@@ -299,7 +299,7 @@ def load_log(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     first. A torn last line (a crash mid-write) is dropped; an empty log, or one that is not a
     log, is one line naming the file and what it holds."""
     where = str(path)
-    text = read_text(path, limit=MAX_LOG_BYTES, what="cycle log")
+    text = read_text(path, limit=MAX_LOG_BYTES, what="a cycle log")
     if not text.strip():
         raise ConfigError(f"{where}: the log is empty (no cycle was written; did the run start?)")
     if Path(path).suffix.lower() == ".csv":

@@ -36,7 +36,7 @@ def sub(where: str, key: str) -> str:
 
 def read_document(path: str | Path) -> Any:
     """The file parsed as JSON (`.json`) or YAML (anything else), through the one loader."""
-    data = load_document(path, what="problem file")
+    data = load_document(path, what="a problem file")
     if data is None:
         raise ConfigError(f"{path}: the file is empty; write a problem (see docs/reference.md, "
                           "\"Problem files\")")

@@ -253,7 +253,7 @@ def load_calibration(path: str | os.PathLike[str]) -> Calibration:
         raise ConfigError(
             f"{path}: calibration file not found; create it with `armctl calibrate`"
         )
-    return calibration_from_dict(load_yaml(path, what="calibration file"), str(path))
+    return calibration_from_dict(load_yaml(path, what="a calibration file"), str(path))
 
 
 def calibration_from_dict(data: Any, where: str) -> Calibration:
