@@ -36,8 +36,8 @@ BAUDRATES = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000)
 RATE_HZ_RANGE = (5.0, 4000.0)
 _TOP_KEYS = ("name", "arm", "obstacles", "servos", "bus", "control", "calibration")
 _BUS_KEYS = ("port", "baudrate", "protocol", "latency_timer_ms", "timeout_ms", "retries")
-_CONTROL_KEYS = ("rate_hz", "max_speed", "max_accel", "method", "avoidance", "margin", "damping",
-                 "tolerance", "on_exit", "home", "log")
+_CONTROL_KEYS = ("rate_hz", "max_speed", "max_accel", "max_jerk", "method", "avoidance", "margin",
+                 "damping", "tolerance", "on_exit", "home", "log")
 
 
 @dataclass(frozen=True)
@@ -79,6 +79,7 @@ class ControlConfig:
     rate_hz: float = 100.0
     max_speed: float = 1.5  # rad/s per joint
     max_accel: float = 8.0  # rad/s^2 per joint
+    max_jerk: float = 50.0  # rad/s^3 per joint: the host's Ruckig trajectory (control.motion)
     method: str = "dls"
     avoidance: str = "constraint"
     margin: float = 0.01  # m
@@ -189,8 +190,8 @@ def config_from_dict(data: Any, path: Path, *, require_calibration: bool | None 
         raise fail(f"{where}: name", f"expected a non-empty string, got {name!r}")
     arm = parse_arm(data["arm"], f"{where}: arm")
     obstacles = parse_obstacles(data.get("obstacles"), f"{where}: obstacles")
-    servos = _servos(data["servos"], arm, f"{where}: servos")
     bus = _bus(data.get("bus") or {}, f"{where}: bus")
+    servos = _servos(data["servos"], arm, f"{where}: servos", bus.protocol)
     control = _control(data.get("control") or {}, arm, path.parent, f"{where}: control")
     calibration = _calibration_path(data.get("calibration"), path.parent, f"{where}: calibration")
     must_exist = (not bus.is_sim) if require_calibration is None else require_calibration
@@ -213,7 +214,7 @@ def _integer(value: Any, where: str, lo: int | None = None, hi: int | None = Non
     return value
 
 
-def _servos(raw: Any, arm: Arm, where: str) -> tuple[ServoConfig, ...]:
+def _servos(raw: Any, arm: Arm, where: str, protocol: float = 2.0) -> tuple[ServoConfig, ...]:
     if not isinstance(raw, list):
         raise fail(where, "expected a list with one {id, model} per link, in link order")
     if len(raw) != arm.n:
@@ -237,21 +238,26 @@ def _servos(raw: Any, arm: Arm, where: str) -> tuple[ServoConfig, ...]:
         if link != arm.names[i]:
             raise fail(f"{at}.link", f"servos are in link order: entry {i} drives "
                        f"{arm.names[i]!r}, not {link!r}")
-        out.append(ServoConfig(arm.names[i], sid, _model(item["model"], f"{at}.model")))
+        out.append(ServoConfig(arm.names[i], sid, _model(item["model"], f"{at}.model",
+                                                         protocol)))
     return tuple(out)
 
 
-def _model(value: Any, where: str) -> ServoModel:
+def _model(value: Any, where: str, protocol: float = 2.0) -> ServoModel:
     if not isinstance(value, str):
         raise fail(where, f"expected a model name such as 'XL430-W250', got {value!r}")
     try:
-        return model_by_name(value)
+        model_by_name(value)
     except ConfigError:
         names = [m.name for m in known_models()]
         close = difflib.get_close_matches(value.upper().replace("_", "-"), names, n=3, cutoff=0.5)
         hint = f"did you mean {', '.join(close)}? " if close else ""
         raise fail(where, f"{value!r} is not a model the SDK knows; {hint}"
                    f"known: {', '.join(names)}") from None
+    try:  # the table for the bus's protocol: "MX-28" on Protocol 1.0 is MX-28-P1
+        return model_by_name(value, protocol)
+    except ConfigError as exc:
+        raise fail(where, str(exc)) from None
 
 
 def _bus(raw: Any, where: str) -> BusConfig:
@@ -267,14 +273,14 @@ def _bus(raw: Any, where: str) -> BusConfig:
         raise fail(f"{where}.baudrate", f"{baud} is not a Dynamixel baud rate; use one of "
                    f"{', '.join(str(b) for b in BAUDRATES)}")
     protocol = raw.get("protocol", d.protocol)
-    if isinstance(protocol, bool) or protocol not in (2, 2.0):
-        raise fail(f"{where}.protocol", f"only Protocol 2.0 is supported, got {protocol!r}; "
-                   "set it to 2.0 (and the servos too, with Dynamixel Wizard)")
+    if isinstance(protocol, bool) or protocol not in (1, 2):
+        raise fail(f"{where}.protocol", f"expected 1.0 (AX, MX in Protocol 1.0) or 2.0 (X "
+                   f"series), got {protocol!r}")
     latency = number(raw.get("latency_timer_ms", d.latency_timer_ms),
                      f"{where}.latency_timer_ms", nonneg=True)
     timeout = number(raw.get("timeout_ms", d.timeout_ms), f"{where}.timeout_ms", positive=True)
     retries = _integer(raw.get("retries", d.retries), f"{where}.retries", 0, 20)
-    return BusConfig(port, baud, 2.0, latency, timeout, retries)
+    return BusConfig(port, baud, float(protocol), latency, timeout, retries)
 
 
 def _choice(value: Any, choices: tuple[str, ...], where: str) -> str:
@@ -290,7 +296,7 @@ def _control(raw: Any, arm: Arm, base_dir: Path, where: str) -> ControlConfig:
     check_keys(raw, _CONTROL_KEYS, where)
     d = ControlConfig()
     values: dict[str, Any] = {}
-    for key in ("rate_hz", "max_speed", "max_accel", "damping", "tolerance"):
+    for key in ("rate_hz", "max_speed", "max_accel", "max_jerk", "damping", "tolerance"):
         values[key] = number(raw.get(key, getattr(d, key)), f"{where}.{key}",
                              positive=key != "damping", nonneg=True)
     lo, hi = RATE_HZ_RANGE

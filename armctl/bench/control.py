@@ -63,17 +63,15 @@ def cycle_cost(cycles: int = 3000) -> dict[str, Any]:
     config = bench_config()
     with session(config, "sim") as ctl:
         chain = ctl.joints.port.chain
-        sim, ik, clear, bus = [0.0], [0.0], [0.0], [0.0]
+        sim = [0.0]
+        # The simulated servos' own time, subtracted below (on hardware it is the servos'). The
+        # loop's parts come from the cycle's public timing (`Cycle.timing`).
         chain.handle = _timed(chain.handle, sim)
-        ctl.joints.read_positions = _timed(ctl.joints.read_positions, bus)
-        ctl.joints.write_goals = _timed(ctl.joints.write_goals, bus)
-        ctl._solver = _timed(ctl._solver, ik)
-        ctl._clearance = _timed(ctl._clearance, clear)
         port = ctl.joints.port
         r = 0.17
         ctl.start()
         port.counters.reset()
-        host, ik_us, clear_us, sim_us, bus_us = (np.empty(cycles) for _ in range(5))
+        host, ik_us, clear_us, sim_us, bus_us, shape_us = (np.empty(cycles) for _ in range(6))
         worst_clearance = math.inf
         for k in range(cycles):
             a = 2 * math.pi * k / 1500
@@ -81,12 +79,14 @@ def cycle_cost(cycles: int = 3000) -> dict[str, Any]:
                 with contextlib.suppress(SafetyStop):  # points inside a post are refused
                     ctl.set_targets([Target(config.arm.n - 1,
                                             (r * math.cos(a), r * math.sin(a)))])
-            s0, i0, c0, b0 = sim[0], ik[0], clear[0], bus[0]
+            s0 = sim[0]
             cyc = ctl.cycle()
+            timing = cyc.timing
             sim_us[k] = (sim[0] - s0) * 1e6
-            bus_us[k] = (bus[0] - b0) * 1e6 - sim_us[k]
-            ik_us[k] = (ik[0] - i0) * 1e6
-            clear_us[k] = (clear[0] - c0) * 1e6
+            bus_us[k] = (timing.read_s + timing.write_s) * 1e6 - sim_us[k]
+            ik_us[k] = timing.ik_s * 1e6
+            clear_us[k] = timing.clearance_s * 1e6
+            shape_us[k] = timing.shape_s * 1e6
             host[k] = cyc.work_s * 1e6 - sim_us[k]
             worst_clearance = min(worst_clearance, cyc.present_clearance)
         c = port.counters
@@ -103,7 +103,8 @@ def cycle_cost(cycles: int = 3000) -> dict[str, Any]:
         "ik_step_us_median": float(np.median(ik_us)),
         "clearance_us_median": float(np.median(clear_us)),
         "bus_us_median": float(np.median(bus_us)),
-        "loop_own_us_median": float(np.median(host - ik_us - clear_us - bus_us)),
+        "ruckig_us_median": float(np.median(shape_us)),
+        "loop_own_us_median": float(np.median(host - ik_us - clear_us - bus_us - shape_us)),
         "sim_servos_us_median": float(np.median(sim_us)),
         "bytes_per_cycle": per_cycle,
         "packets_per_cycle": packets,
@@ -128,7 +129,7 @@ def teleop_rates(seconds: float = 3.0) -> dict[str, Any]:
         keys = ["up", "down", "left", "right"]
         start = time.monotonic()
         first = ctl.stats().cycles
-        overruns0 = ctl._overruns
+        overruns0 = ctl.stats().overruns
         n = 0
         pending: tuple[np.ndarray, int] | None = None
         while time.monotonic() - start < seconds:
@@ -147,7 +148,7 @@ def teleop_rates(seconds: float = 3.0) -> dict[str, Any]:
                 redraws.append(time.perf_counter() - t0)
         elapsed = time.monotonic() - start
         cycles = ctl.stats().cycles - first
-        overruns = ctl._overruns - overruns0
+        overruns = ctl.stats().overruns - overruns0
     return {
         "seconds": elapsed,
         "loop_hz": cycles / elapsed,
@@ -284,6 +285,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="length of the paced teleop run (default 3 s)")
     p.add_argument("--presses", type=int, default=10_000,
                    help="random key presses (default 10000)")
+    p.add_argument("--paced-rate", type=float, default=1000.0, metavar="HZ",
+                   help="control.rate_hz for the run on `sim serve --pace` at 1 Mbaud "
+                   "(default 1000; 0 skips it)")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.set_defaults(func=cmd_bench_control)
 
@@ -297,19 +301,22 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
     rates = teleop_rates(args.seconds)
     terminal = teleop_terminal(args.seconds)
     keys = random_keys(args.presses)
+    paced = paced_bus(args.seconds, args.paced_rate) if args.paced_rate > 0 else None
     if args.json:
         print(json.dumps({"cycle": cost, "teleop": rates, "teleop_terminal": terminal,
-                          "random_keys": keys}, indent=2))
+                          "random_keys": keys, "paced_bus": paced}, indent=2))
         return 0
     print(f"control cycle ({cost['scene']}, {cost['cycles']} cycles, simulated servos "
           "subtracted)")
     print(f"  host per cycle   median {cost['host_us_median']:7.1f} µs   p99 "
           f"{cost['host_us_p99']:7.1f} µs   (goal <= 200 µs)")
     print(f"    IK step        median {cost['ik_step_us_median']:7.1f} µs")
-    print(f"    clearance x2   median {cost['clearance_us_median']:7.1f} µs")
+    print(f"    Ruckig motion  median {cost['ruckig_us_median']:7.1f} µs")
+    print(f"    clearance guard median {cost['clearance_us_median']:6.1f} µs  (command and its "
+          "stopping point)")
     print(f"    sync read+write median {cost['bus_us_median']:6.1f} µs  (SDK encode/decode, HAL)")
-    print(f"    loop's own     median {cost['loop_own_us_median']:7.1f} µs  (limits, guard, "
-          "FK, bookkeeping)")
+    print(f"    loop's own     median {cost['loop_own_us_median']:7.1f} µs  (present error and "
+          "clearance, log)")
     print(f"  wire per cycle   {cost['bytes_per_cycle']:.0f} bytes, "
           f"{cost['packets_per_cycle']:.0f} packets: " + ", ".join(
               f"{v:.0f} µs at {k}baud (host {cost['host_share_of_wire'][k] * 100:.0f}%)"
@@ -331,4 +338,89 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
           f"{keys['goals_outside_limits']} goals outside limits, min clearance "
           f"{keys['min_clearance_mm']:.1f} mm (margin {keys['margin_mm']:.0f}), "
           f"crash: {keys['crash'] or 'none'}, clean exit: {'yes' if keys['clean_exit'] else 'NO'}")
+    if paced is None:
+        pass
+    elif "error" in paced:
+        print(f"paced bus: not measured ({paced['error'].strip()})")
+    else:
+        print(f"paced bus (sim serve --pace, {paced['baud'] // 1000} kbaud, Return Delay 0, "
+              f"rate_hz {paced['rate_hz']:g}): {paced['achieved_hz']:.0f} cycles/s, "
+              f"{paced['share_of_limit'] * 100:.0f}% of the bus's {paced['bus_limit_hz']:.0f}; "
+              f"{paced['overruns']} overruns in {paced['cycles']} cycles")
     return 0
+
+
+def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
+              baudrate: int = 1_000_000) -> dict[str, Any]:
+    """The loop on `armctl sim serve --pace` (bytes take as long as on the wire, Return Delay
+    0) over its pty, at ``rate_hz``: the rate achieved and the overruns against the bus's
+    theoretical limit (one sync write and one sync read of 3 servos a cycle, 10 bits a byte).
+    ``{"error": ...}`` where the server cannot be started or misses its statuses."""
+    import re
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    from armctl.errors import ArmctlError
+    from armctl.hal.arm import nominal_for
+    from armctl.hal.calibration import save_calibration
+
+    config = bench_config()
+    cli = "import sys; from armctl.cli import main; sys.exit(main(sys.argv[1:]))"
+    server = subprocess.Popen(
+        [sys.executable, "-c", cli, "sim", "serve", "--pace", "--return-delay-us", "0",
+         "--baud", str(baudrate)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        first = server.stdout.readline() if server.stdout else ""
+        match = re.search(r"(/dev/pts/\d+)", first)
+        if match is None:
+            return {"error": (first + (server.stderr.read() if server.poll() is not None
+                                       and server.stderr else ""))[-300:]}
+        with tempfile.TemporaryDirectory() as tmp:
+            calib = Path(tmp) / "nominal.yaml"
+            save_calibration(nominal_for(config), calib)
+            paced = replace(config, calibration=calib,
+                            bus=replace(config.bus, port=match[1], baudrate=baudrate,
+                                        latency_timer_ms=1.0, timeout_ms=20.0),
+                            control=replace(config.control, rate_hz=rate_hz))
+            try:
+                cycles, elapsed, overruns = _paced_run(paced, seconds)
+            except ArmctlError as exc:  # a pty server starved of CPU misses its statuses
+                return {"error": str(exc)}
+    finally:
+        server.send_signal(2)
+        try:
+            server.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.communicate()
+    bytes_per_cycle = 91  # sync write (3 x 4 bytes) + sync read instruction + 3 statuses
+    limit = baudrate / (BITS_PER_BYTE * bytes_per_cycle)
+    achieved = cycles / elapsed
+    return {"rate_hz": rate_hz, "baud": baudrate, "cycles": cycles, "achieved_hz": achieved,
+            "bus_limit_hz": limit, "share_of_limit": achieved / limit, "overruns": overruns}
+
+
+def _paced_run(config: Any, seconds: float) -> tuple[int, float, int]:
+    """Cycles run, wall seconds and overruns of a session on `config` sweeping a circle."""
+    from armctl.control.session import session
+    from armctl.errors import SafetyStop
+    from armctl.kinematics.targets import Target
+
+    with session(config) as ctl:
+        for _ in range(200):  # settle in: the first cycles pay for page faults
+            ctl.cycle()
+        before = ctl.stats().overruns
+        start = time.monotonic()
+        k = 0
+        r = 0.17
+        while time.monotonic() - start < seconds:
+            if k % 250 == 0:
+                a = 2 * math.pi * k / 5000
+                with contextlib.suppress(SafetyStop):  # points inside a post are refused
+                    ctl.set_targets([Target(config.arm.n - 1,
+                                            (r * math.cos(a), r * math.sin(a)))])
+            ctl.cycle()
+            k += 1
+        return k, time.monotonic() - start, ctl.stats().overruns - before

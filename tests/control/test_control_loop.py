@@ -75,7 +75,7 @@ def test_the_log_holds_the_ticks_read_and_sent_not_angles_converted_back(config,
 
 
 def test_ten_second_move_in_simulated_time(config):
-    slow = replace(config, control=replace(config.control, max_speed=0.25, max_accel=1.0))
+    slow = replace(config, control=replace(config.control, max_speed=0.2, max_accel=1.0))
     with session(no_obstacles(slow), "sim") as ctl:
         result = ctl.move_to([Target(TIP, (-0.05, 0.20))], slow.control.tolerance,
                              timeout_s=60)
@@ -127,6 +127,7 @@ def test_target_change_mid_move_takes_effect_next_cycle(config):
             if change:
                 ctl.set_tip_target(*new)
             cyc = ctl.cycle()
+            command = ctl.q_cmd.copy()
             if change:  # nothing but cycling from here: no move_to re-setting the target
                 for _ in range(3000):
                     if ctl.settled(cfg.control.tolerance):
@@ -134,12 +135,13 @@ def test_target_change_mid_move_takes_effect_next_cycle(config):
                     ctl.cycle()
                 assert ctl.settled(cfg.control.tolerance)
                 assert math.dist(tip_of(ctl.last.present), new) <= cfg.control.tolerance
-            return cyc
+            return cyc, command
 
-    kept, changed = next_cycle(False), next_cycle(True)
-    # The very next command already heads for the new target instead of the old one.
-    assert not np.array_equal(changed.command, kept.command)
-    assert math.dist(tip_of(changed.command), new) < math.dist(tip_of(kept.command), new)
+    (_, kept_q), (changed, changed_q) = next_cycle(False), next_cycle(True)
+    # The very next command already heads for the new target instead of the old one. Jerk-
+    # limited, it turns by well under a tick in one cycle: compare the continuous command.
+    assert not np.array_equal(changed_q, kept_q)
+    assert math.dist(tip_of(changed_q), new) < math.dist(tip_of(kept_q), new)
     assert changed.error == pytest.approx(math.dist(changed.tip, new), abs=1e-12)
 
 
@@ -179,6 +181,26 @@ def test_hardware_error_stops_and_the_arm_holds(config):
             ctl.cycle()
     assert "overheating" in str(err.value) and "joint 'fore'" in str(err.value)
     assert "\n" not in str(err.value)
+
+
+def test_a_fault_ends_the_goal_writes_within_100_ms_and_the_run_within_1_s(config, tmp_path):
+    import time
+
+    log = tmp_path / "fault.jsonl"
+    with pytest.raises(HardwareError), session(no_obstacles(config), "sim", log_path=log) as ctl:
+        ctl.set_tip_target(0.0, 0.2)
+        for _ in range(20):
+            ctl.cycle()
+        t_fault, wall = ctl.clock.now(), time.perf_counter()
+        chain_of(ctl).set_faults(Faults(hardware_errors={2: HW_OVERHEATING}))
+        for _ in range(100):
+            ctl.cycle()
+    wall = time.perf_counter() - wall
+    records = list(read_log(log))
+    last_goal = [r for r in records if "cycle" in r][-1]["t"]  # the cycle's write ends it
+    assert last_goal - t_fault <= 0.1
+    assert records[-1]["event"] == "stop" and "overheating" in records[-1]["reason"]
+    assert records[-1]["t"] - t_fault <= 1.0 and wall <= 1.0
 
 
 @pytest.mark.parametrize("on_exit", ["hold", "torque_off"])
@@ -271,11 +293,13 @@ def test_guard_stops_short_of_an_obstacle_even_without_avoidance(config, tmp_pat
         # Straight through the first post (centre (0.16, 0.06)) to a free point behind it.
         result = ctl.move_to([Target(TIP, (0.21, 0.07))], cfg.control.tolerance, timeout_s=5,
                              on_cycle=lambda c: clearances.append(c.present_clearance))
-        assert ctl.refusals > 0
     assert not result.reached
     assert "obstacle" in result.reason
-    assert min(clearances) > 0.5 * cfg.control.margin
-    assert any("refused" in r for r in read_log(log))
+    # The loop brakes (within its limits) before the command, or where it would come to rest,
+    # goes inside the margin; the guard's refusal at 0.8 x margin is the last resort.
+    assert min(clearances) > 0.8 * cfg.control.margin - 0.002  # the servos' lag behind it
+    commands = [r["command"] for r in read_log(log) if "cycle" in r]
+    assert len(commands) > 10
 
 
 def test_out_of_reach_behind_an_obstacle_ends_at_the_closest_reachable_pose(config):
