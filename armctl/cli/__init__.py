@@ -16,7 +16,7 @@ from typing import NoReturn
 from armctl.errors import ArmctlError
 
 # Command-group modules under armctl.cli, in help order.
-_GROUPS: tuple[str, ...] = ("bench", "solve", "control", "hardware", "sim", "render")
+_GROUPS: tuple[str, ...] = ("bench", "solve", "control", "hardware", "sim", "render", "ui")
 
 
 class _Parser(argparse.ArgumentParser):
