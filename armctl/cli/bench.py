@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
-_BENCHES: tuple[str, ...] = ("ik", "bus", "avoid", "control")
+_BENCHES: tuple[str, ...] = ("ik", "bus", "avoid", "control", "ui")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -27,7 +27,7 @@ def cmd_ui(args: argparse.Namespace) -> int:
         raise InputError(f"--http-port must be 0..65535, got {args.http_port}")
     config = arm_config(args)
 
-    def ready(server, hub) -> None:
+    def ready(server, hub, _live, _scene) -> None:
         print(f"armctl ui: open {server.url} (Ctrl-C or the page's Stop ends it)", flush=True)
         if hub.token:
             print("armctl ui: this address is not 127.0.0.1, so the page needs the token in that "

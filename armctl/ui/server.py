@@ -274,9 +274,14 @@ def _apply(live: Any, scene: Any, hub: Hub, msg: dict[str, Any]) -> float | None
 # --- the server ------------------------------------------------------------------------------
 
 
+HUB = web.AppKey("hub", Hub)
+SOCKETS = web.AppKey("sockets", set)
+
+
 def make_app(hub: Hub) -> web.Application:
     app = web.Application()
-    app["hub"] = hub
+    app[HUB] = hub
+    app[SOCKETS] = set()
     app.router.add_get("/", index)
     app.router.add_get("/ws", websocket)
     app.router.add_static("/static/", STATIC, follow_symlinks=False, show_index=False)
@@ -291,7 +296,7 @@ def _token_ok(hub: Hub, request: web.Request) -> bool:
 
 
 async def index(request: web.Request) -> web.StreamResponse:
-    hub: Hub = request.app["hub"]
+    hub = request.app[HUB]
     if not _token_ok(hub, request):
         return web.Response(status=403, text="armctl ui: this server needs the token printed "
                             "when it started; open the address it printed (with ?token=...)\n")
@@ -308,13 +313,14 @@ def _origin_ok(request: web.Request) -> bool:
 
 
 async def websocket(request: web.Request) -> web.StreamResponse:
-    hub: Hub = request.app["hub"]
+    hub = request.app[HUB]
     if not _token_ok(hub, request):
         return web.Response(status=403, text="token required\n")
     if not _origin_ok(request):
         return web.Response(status=403, text="websocket from another origin refused\n")
     ws = web.WebSocketResponse(max_msg_size=4 * 1024 * 1024)
     await ws.prepare(request)
+    request.app[SOCKETS].add(ws)
     client = hub.join()
     await ws.send_json({"type": "hello", "id": client.id, "description": hub.description})
     sender = asyncio.ensure_future(_send_snapshots(ws, hub))
@@ -337,6 +343,7 @@ async def websocket(request: web.Request) -> web.StreamResponse:
         sender.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await sender
+        request.app[SOCKETS].discard(ws)
         hub.leave(client.id, clean=ws.close_code in CLEAN_CLOSES)
     return ws
 
@@ -399,6 +406,9 @@ class Server:
 
         async def shutdown() -> None:
             if self._runner is not None:
+                for app in self._runner.app, :
+                    for ws in list(app[SOCKETS]):
+                        await ws.close(code=WSCloseCode.GOING_AWAY, message=b"armctl ui ended")
                 await self._runner.cleanup()
 
         fut = asyncio.run_coroutine_threadsafe(shutdown(), self._loop)
@@ -406,6 +416,8 @@ class Server:
             fut.result(5)
         self._loop.call_soon_threadsafe(self._loop.stop)
         self._thread.join(5)
+        if not self._thread.is_alive():
+            self._loop.close()
 
 
 def new_token(host: str) -> str | None:
@@ -414,7 +426,7 @@ def new_token(host: str) -> str | None:
 
 def run_ui(config: Any, port: str | None = None, *, host: str = "127.0.0.1",
            http_port: int = 8477, log_path: Any = None,
-           on_ready: Callable[[Server, Hub], None] | None = None,
+           on_ready: Callable[[Server, Hub, Any, Any], None] | None = None,
            linger_s: float = 0.3) -> str:
     """Serve the page and drive the arm until Stop (or a lost operator, Ctrl-C, SIGTERM);
     returns why it stopped. The arm ends in ``control.on_exit`` state whatever happens."""
@@ -431,11 +443,12 @@ def run_ui(config: Any, port: str | None = None, *, host: str = "127.0.0.1",
     final: Any = None
     error: BaseException | None = None
     try:
+        scene = TeachScene(config.arm, config.home(), config.obstacles, settings)
+        scene.warm_up()  # before the session arms the servos' watchdog
         with live_session(config, port, log_path=log_path) as live:
             final = live
-            scene = TeachScene(config.arm, config.home(), config.obstacles, settings)
             if on_ready is not None:
-                on_ready(server, hub)
+                on_ready(server, hub, live, scene)
             reason = run_loop(hub, live, scene)
     except ArmctlError as exc:
         reason, error = str(exc), exc
@@ -454,3 +467,51 @@ def run_ui(config: Any, port: str | None = None, *, host: str = "127.0.0.1",
     if error is not None:
         raise error
     return hub.stop_reason or reason
+
+
+@dataclass
+class Background:
+    """`run_ui` in a thread of its own (benchmarks, tests): the page's address, the hub, the
+    live arm, the A2 scene and the simulated servos, and how it ended."""
+
+    url: str
+    hub: Hub
+    live: Any
+    scene: Any
+    chain: Any  # the simulated servos (None on a real port)
+    thread: threading.Thread
+    result: list[Any]
+
+    def stop(self, why: str = "stopped by its caller") -> None:
+        self.hub.request_stop(why)
+        self.thread.join(30)
+
+
+def start_background(config: Any, host: str = "127.0.0.1", port: str | None = None,
+                     timeout_s: float = 120.0) -> Background:
+    """Start `run_ui` on a free TCP port in a thread (the session's SIGTERM hook is a no-op
+    off the main thread) and return once the page can be opened."""
+    ready = threading.Event()
+    box: dict[str, Any] = {}
+    result: list[Any] = []
+
+    def on_ready(server: Server, hub: Hub, live: Any, scene: Any) -> None:
+        box.update(url=server.url, hub=hub, live=live, scene=scene,
+                   chain=getattr(getattr(live.c.joints, "port", None), "chain", None))
+        ready.set()
+
+    def run() -> None:
+        try:
+            result.append(run_ui(config, port, host=host, http_port=0, on_ready=on_ready,
+                                 linger_s=0.05))
+        except BaseException as exc:  # handed to the caller
+            result.append(exc)
+            ready.set()
+
+    thread = threading.Thread(target=run, name="armctl-ui-loop", daemon=True)
+    thread.start()
+    if not ready.wait(timeout_s):
+        raise TimeoutError(f"armctl ui did not start within {timeout_s:g} s")
+    if not box:
+        raise result[0]
+    return Background(thread=thread, result=result, **box)

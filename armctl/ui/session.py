@@ -35,8 +35,28 @@ def live_session(config: ArmConfig, port: str | None = None, *,
     on leaving, the arm is in ``control.on_exit`` state, whatever happened."""
     from armctl.control.session import session
 
+    warm_kernels(config)
     with session(config, port, log_path=log_path, realtime=True) as ctl:
         yield LiveArm(ctl, config)
+
+
+def warm_kernels(config: ArmConfig) -> None:
+    """Compile the controller's IK step and clearance (numba) before the session starts.
+
+    On a simulated arm paced to the wall clock, the session's own warm-up runs after the
+    simulated clock was pinned to the wall clock and before the servos' bus watchdog is armed,
+    so a cold compile there (tens of seconds on a fresh checkout) shows up as that much
+    simulated time without a goal in the first cycle: the watchdog trips and the arm never
+    moves. Compiling first (pure: nothing moves) makes that warm-up take milliseconds."""
+    from armctl.control.loop import make_clearance, make_solver
+
+    arm, q = config.arm, np.asarray(config.home(), dtype=float)
+    solve = make_solver(arm, config.obstacles, config.control.solver_settings())
+    tip = forward(arm, q).tips[-1]
+    solve(q, (Target(arm.n - 1, (float(tip[0]) - 0.01, float(tip[1]))),))
+    clearance = make_clearance(arm, config.obstacles)
+    if clearance is not None:
+        clearance(q)
 
 
 def _xy(p: Any) -> list[float]:
@@ -56,7 +76,7 @@ class LiveArm:
         status = getattr(controller.joints, "status", None)
         self.teleop = Teleop(controller, config.home(), status=status,
                              tolerance=config.control.tolerance)
-        self.locks: frozenset[int] = frozenset()
+        self.locks: dict[int, tuple[float, float]] = {}  # locked link -> where its tip stays
         self.dragging: int | None = None  # the link whose tip was dragged last (None: keys)
 
     # --- input ---------------------------------------------------------------------------------
@@ -82,21 +102,31 @@ class LiveArm:
             point = (x, y)
             t.state = replace(t.state, held=False, message=f"dragging {self.arm.names[link]}")
         self.dragging = link
-        targets = [Target(link, point)] + [Target(i) for i in sorted(self.locks) if i != link]
+        targets = [Target(link, point)] + self._holds(exclude=link)
         try:
             self.c.set_targets(targets)
         except SafetyStop as exc:
-            self.c.set_targets([Target(i) for i in sorted(self.locks)])
+            self.c.set_targets(self._holds())
             t.state = replace(t.state, message=str(exc))
             return
         if t.state.torque:
             self.c.resume()
 
+    def _holds(self, exclude: int = -1) -> list[Target]:
+        """The locked tips as position targets where they were locked: a hold resolved anew at
+        every drag message would creep with the command, a little each time."""
+        return [Target(i, p, hold=True) for i, p in sorted(self.locks.items()) if i != exclude]
+
     def toggle_lock(self, link: int) -> None:
         if not 0 <= link < self.arm.n:
             return
-        self.locks = self.locks ^ {link}
-        verb = "locked" if link in self.locks else "unlocked"
+        if link in self.locks:
+            del self.locks[link]
+            verb = "unlocked"
+        else:
+            tip = self.command_tip(link)
+            self.locks[link] = (float(tip[0]), float(tip[1]))
+            verb = "locked"
         self.teleop.state = replace(self.teleop.state,
                                     message=f"{self.arm.names[link]} {verb}")
         self._lock_targets()
@@ -105,9 +135,8 @@ class LiveArm:
         """Add the locked tips as holds to the current targets (teleop sets only the tip)."""
         if not self.locks:
             return
-        current = [t for t in self.c.targets if not t.held]
-        held = [Target(i) for i in sorted(self.locks)
-                if all(t.link != i for t in current)]
+        current = [t for t in self.c.targets if t.link not in self.locks]
+        held = self._holds()
         with contextlib.suppress(SafetyStop):
             holding = self.c.holding
             self.c.set_targets(current + held)
@@ -123,7 +152,9 @@ class LiveArm:
             self.teleop.press(" ")
 
     def home(self) -> None:
+        """Teleop's home (planned); every joint moves, so the locks are let go."""
         self.dragging = None
+        self.locks = {}
         self.teleop.press("h")
 
     def torque(self, on: bool) -> None:
@@ -170,7 +201,7 @@ class LiveArm:
             "command_pose": pose_json(self.arm, q_cmd),
             "targets": targets,
             "tip_target": _xy(t.state.target),
-            "locks": sorted(self.locks),
+            "locks": sorted(self.locks),  # link indices
             "path": path,
             "error": float(cyc.error) if cyc is not None else None,
             "clearance": float(clearance) if math.isfinite(clearance) else None,

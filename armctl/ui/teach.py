@@ -26,7 +26,7 @@ from armctl.kinematics.fk import forward
 from armctl.kinematics.model import BASE, Arm
 from armctl.kinematics.obstacles import Circle, HalfPlane, Obstacle
 from armctl.kinematics.settings import AVOIDANCE_MODES, METHODS, SolverSettings
-from armctl.kinematics.targets import Target, resolve_holds, target_errors
+from armctl.kinematics.targets import Target, target_errors
 
 A2_SCALE = 0.001  # m per pixel in saved A2 scenes, as `armctl solve` reads them by default
 
@@ -94,7 +94,10 @@ class TeachScene:
         self.q = arm.clamp(np.asarray(q, dtype=float))
         self.obstacles: tuple[Obstacle, ...] = tuple(obstacles)
         self.settings = settings if settings is not None else SolverSettings()
-        self.locks: frozenset[int] = frozenset(locks)
+        tips = forward(arm, self.q).tips
+        # locked link -> where its tip stays (fixed when locked, so a drag never creeps it)
+        self.locks: dict[int, tuple[float, float]] = {
+            i: (float(tips[i, 0]), float(tips[i, 1])) for i in locks}
         self.drag: Drag | None = None
         self.iterations = 0
         self.status = "idle"
@@ -106,6 +109,18 @@ class TeachScene:
         self.saved: dict[str, Any] | None = None  # the last save: kind, text, a counter
         self._initial = (arm, tuple(self.q), self.obstacles, self.settings, tuple(locks))
         self._rebuild()
+
+    def warm_up(self) -> None:
+        """Compile the kernels a drag will need (one step toward a point near the tip, undone),
+        before the controller runs: a compile inside a control cycle would starve the bus
+        watchdog and stall the arm."""
+        q, drag = self.q.copy(), self.drag
+        tip = forward(self.arm, q).tips[-1]
+        self.set_drag(self.arm.n - 1, float(tip[0]) - 0.01, float(tip[1]))
+        self.step(1)
+        self.snapshot()
+        self.q, self.drag, self.iterations = q, drag, 0
+        self._retarget()
 
     def note(self, message: str) -> None:
         """A line for the page (why an edit was refused)."""
@@ -146,9 +161,14 @@ class TeachScene:
         self._retarget()
 
     def toggle_lock(self, link: int) -> None:
-        if 0 <= link < self.arm.n:
-            self.locks = self.locks ^ {link}
-            self._retarget()
+        if not 0 <= link < self.arm.n:
+            return
+        if link in self.locks:
+            del self.locks[link]
+        else:
+            tip = forward(self.arm, self.q).tips[link]
+            self.locks[link] = (float(tip[0]), float(tip[1]))
+        self._retarget()
 
     def set_settings(self, method: str | None = None, avoidance: str | None = None,
                      damping: float | None = None, margin: float | None = None) -> None:
@@ -221,14 +241,16 @@ class TeachScene:
         self._retarget()
 
     def _retarget(self) -> None:
-        """Holds are resolved where the joints are now, so a locked joint stays exactly here."""
+        """The drag and the locks (position targets where each joint was locked), as IK
+        targets: A2's locked joints hold their position."""
         if self.drag is None:
             self._targets = ()
             self.status = "idle"
             return
         targets = [Target(self.drag.link, self.drag.position)]
-        targets += [Target(i) for i in sorted(self.locks) if i != self.drag.link]
-        self._targets = resolve_holds(self.arm, self.q, targets)
+        targets += [Target(i, p, hold=True) for i, p in sorted(self.locks.items())
+                    if i != self.drag.link]
+        self._targets = tuple(targets)
         self.status = "iterating"
 
     def clearance(self) -> float | None:

@@ -1,0 +1,169 @@
+"""End to end in a real headless chromium: the page drives the simulated arm with the mouse."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from armctl.kinematics.fk import forward
+
+from .conftest import torque_off_config
+
+DOCS = Path(__file__).resolve().parents[2] / "docs"
+
+
+def _open(browser: Any, r: Any, *, width: int = 1200, height: int = 720) -> Any:
+    page = browser.new_page(viewport={"width": width, "height": height})
+    page.goto(r.url)
+    page.wait_for_function("window.armctl && window.armctl.state && window.armctl.state.live")
+    return page
+
+
+def _screen(page: Any, x: float, y: float) -> tuple[float, float]:
+    """Page (viewport) pixels of the world point (x, y) m, through the page's own transform."""
+    return page.evaluate(
+        """([x, y]) => { const [cx, cy] = window.armctl.toScreen(x, y);
+        const c = document.getElementById('view'); const r = c.getBoundingClientRect();
+        return [r.left + cx * r.width / c.width, r.top + cy * r.height / c.height]; }""",
+        [x, y])
+
+
+def _drag(page: Any, start: tuple[float, float], end: tuple[float, float], steps: int = 15,
+          hold_s: float = 0.0) -> None:
+    page.mouse.move(*_screen(page, *start))
+    page.mouse.down()
+    for k in range(1, steps + 1):
+        f = k / steps
+        page.mouse.move(*_screen(page, start[0] + f * (end[0] - start[0]),
+                                 start[1] + f * (end[1] - start[1])))
+        time.sleep(0.02)
+    if hold_s:
+        time.sleep(hold_s)
+    page.mouse.up()
+
+
+def _wait(cond: Callable[[], bool], timeout: float = 10.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return cond()
+
+
+def _tip(r: Any, link: int | None = None) -> np.ndarray:
+    return r.live.command_tip(link)
+
+
+def test_dragging_the_target_moves_the_commanded_tip_there(browser: Any, ui_factory) -> None:
+    r = ui_factory()
+    page = _open(browser, r)
+    goal = (0.18, -0.06)  # from the stretched start, clear of the posts
+    start = tuple(_tip(r))
+    _drag(page, start, goal)
+    target = r.live.teleop.state.target
+    # the mouse is quantised to pixels: the target is the world point under the last pixel
+    assert math.dist(target, goal) < 0.002
+    assert _wait(lambda: math.dist(_tip(r), target) < 1e-3), (_tip(r), target)
+    page.close()
+
+
+def test_a_locked_joint_stays_while_another_is_dragged(browser: Any, ui_factory) -> None:
+    r = ui_factory()
+    page = _open(browser, r)
+    _drag(page, tuple(_tip(r)), (0.17, -0.08))  # bend it first
+    assert _wait(lambda: r.live.c.settled(1e-3)), (r.live.c.last, r.live.teleop.state)
+    elbow = _tip(r, 1).copy()
+    page.mouse.click(*_screen(page, *elbow))  # a click on joint 2 (the elbow) locks it
+    assert _wait(lambda: list(r.live.locks) == [1])
+    tip = _tip(r).copy()
+    a = 0.6  # the hand turns 0.6 rad about the locked elbow: the only way its tip can go
+    d = tip - elbow
+    goal = elbow + np.array([d[0] * math.cos(a) - d[1] * math.sin(a),
+                             d[0] * math.sin(a) + d[1] * math.cos(a)])
+    _drag(page, tuple(tip), tuple(goal))
+    assert _wait(lambda: r.live.c.settled(1e-3)), (r.live.c.last, r.live.teleop.state)
+    assert np.linalg.norm(_tip(r, 1) - elbow) < 1e-3
+    assert np.linalg.norm(_tip(r) - goal) < 2e-3  # the last pixel's point, not exactly goal
+    time.sleep(0.2)
+    DOCS.mkdir(exist_ok=True)
+    page.screenshot(path=str(DOCS / "ui.png"))  # the README's picture: a lock, a drag
+    assert (DOCS / "ui.png").stat().st_size > 10_000
+    page.close()
+
+
+def test_teach_mode_keeps_the_margin_from_an_added_obstacle(browser: Any, ui_factory) -> None:
+    r = ui_factory()
+    page = _open(browser, r)
+    page.click("#mode-teach")
+    page.fill("#t-radius", "0.02")
+    page.click("#t-add")
+    tip0 = forward(r.scene.arm, r.scene.q).tips[-1]  # the home pose's tip, (0.063, 0.174)
+    # an obstacle right on the way from the tip to the goal
+    page.mouse.click(*_screen(page, -0.02, 0.175))
+    assert _wait(lambda: len(r.scene.obstacles) == len(r.live.config.obstacles) + 1)
+    added = r.scene.obstacles[-1]
+    assert math.dist(added.center, (-0.02, 0.175)) < 1e-3 and added.radius == 0.02
+    seen: list[float] = []
+    _drag(page, tuple(tip0), (-0.10, 0.16), steps=20, hold_s=0.3)
+    for _ in range(60):
+        c = r.scene.clearance()
+        seen.append(c)
+        time.sleep(0.01)
+    assert _wait(lambda: r.scene.status != "iterating", 10)
+    assert min(seen) >= r.scene.settings.margin - 1e-4
+    assert math.dist(forward(r.scene.arm, r.scene.q).tips[-1], tip0) > 0.02  # it did move
+    assert r.scene.clearance() >= r.scene.settings.margin - 1e-4
+    page.close()
+
+
+def test_closing_the_tab_holds_and_stop_applies_the_exit_policy(browser: Any,
+                                                               ui_factory) -> None:
+    r = ui_factory(torque_off_config())
+    page = _open(browser, r)
+    page.close()  # the tab goes: the arm holds, armctl ui goes on
+    assert _wait(lambda: r.hub.roles()["controller"] is None, 3)
+    assert _wait(lambda: r.live.c.holding, 1) and r.thread.is_alive()
+    page = _open(browser, r)
+    assert _wait(lambda: r.hub.roles()["controller"] is not None, 3)
+    assert all(r.chain.servo(i).torque_enabled for i in r.live.config.ids)
+    page.click("#stop")
+    r.thread.join(30)
+    assert not r.thread.is_alive()
+    assert r.result and "Stop pressed" in r.result[0]
+    assert not any(r.chain.servo(i).torque_enabled for i in r.live.config.ids)  # on_exit
+    page.close()
+
+
+def test_a_page_without_the_token_is_refused_off_127_0_0_1(browser: Any, ui_factory) -> None:
+    r = ui_factory(host="127.0.0.2")
+    page = browser.new_page()
+    bare = r.url.split("?")[0]
+    response = page.goto(bare)
+    assert response.status == 403
+    assert "token" in page.content()
+    page.goto(r.url)
+    page.wait_for_function("window.armctl && window.armctl.state")
+    page.close()
+
+
+def test_the_page_draws_a_twelve_link_arm_and_counts_its_frames(
+        browser: Any, ui_factory) -> None:
+    from armctl.bench.ui import twelve_link_config
+
+    r = ui_factory(twelve_link_config())
+    page = _open(browser, r, width=1180, height=700)
+    _drag(page, tuple(_tip(r)), (0.25, 0.35))
+    time.sleep(1.5)
+    fps = page.evaluate("""() => new Promise((done) => { const f0 = window.armctl.frames;
+        const t0 = performance.now(); setTimeout(() => done((window.armctl.frames - f0) * 1000
+        / (performance.now() - t0)), 1000); })""")
+    # 30 frames/s is a goal of `armctl bench ui`; here: every link drawn, and it animates
+    assert fps > 5
+    assert page.evaluate("window.armctl.state.live.present_pose.length") == 12
+    page.close()
