@@ -7,10 +7,10 @@ its own: the page, its static files and one websocket per tab that sends the new
 up to 50 Hz). Nothing in the server thread touches the controller.
 
 Safety, as `move`/`teleop`: the session holds the port lock and applies ``control.on_exit`` on
-every way out. One tab controls at a time (the first to ask); any number watch. The controlling
-tab sends a heartbeat every 100 ms: a tab that closes (a clean websocket close) leaves the arm
-holding and control free; a connection that goes silent for `LOST_S` or breaks without a close
-is a lost operator, and the run stops (the exit policy) within 0.5 s. Stop works from any tab.
+every way out. One tab controls at a time (the first to ask); any number watch. A tab that
+closes (a clean websocket close) leaves the arm holding and control free; a connection that
+stops answering the server's pings (`PING_S`) or breaks without a close is a lost operator, and
+the run stops (the exit policy) within 0.5 s. Stop works from any tab.
 
 Security: on 127.0.0.1 anyone on this machine may connect (as with teleop). Bound to any other
 address, a random token printed at start is required by the page and the websocket, and the
@@ -38,7 +38,11 @@ from typing import Any
 from aiohttp import WSCloseCode, WSMsgType, web
 
 STATIC = Path(__file__).with_name("static")
-LOST_S = 0.4  # a controlling tab silent this long is lost: stop (the page beats every 0.1 s)
+# The server pings every tab this often and drops one that has not answered within half of it:
+# a broken connection is noticed within 1.5 x PING_S (0.3 s) and, if it was the controlling
+# tab's, the arm stops. Browsers answer pings in their network stack, not in the page's
+# JavaScript, so a tab in the background (whose timers Chrome slows to 1 Hz) is not "lost".
+PING_S = 0.2
 SEND_PERIOD_S = 0.02  # snapshots to each tab at up to 50 Hz; the page draws at its own rate
 STATS_EVERY_S = 0.5  # the loop's rate and worst cycle, recomputed this often
 CLEAN_CLOSES = (WSCloseCode.OK, WSCloseCode.GOING_AWAY)
@@ -69,8 +73,7 @@ def check_host(host: str) -> None:
 @dataclass
 class Client:
     id: int
-    beat: float  # time.monotonic() of its last message
-    said_bye: bool = False
+    said_bye: bool = False  # the page said it is closing (pagehide): a clean end
 
 
 class Hub:
@@ -95,7 +98,7 @@ class Hub:
 
     def join(self) -> Client:
         with self.lock:
-            c = Client(self._next_id, time.monotonic())
+            c = Client(self._next_id)
             self._next_id += 1
             self.clients[c.id] = c
             if self.controller is None:
@@ -106,7 +109,6 @@ class Hub:
         with self.lock:
             if self.controller is None and cid in self.clients:
                 self.controller = cid
-                self.clients[cid].beat = time.monotonic()
             return self.controller == cid
 
     def leave(self, cid: int, clean: bool) -> None:
@@ -121,7 +123,7 @@ class Hub:
                 self.commands.put((cid, {"type": "hold", "why": "the controlling tab closed"},
                                    time.time()))
             else:
-                self.request_stop("the controlling tab's connection broke")
+                self.request_stop("the controlling tab's connection was lost")
 
     def heard(self, cid: int, msg: dict[str, Any]) -> bool:
         """Note a message; True if it may act (controller, or a Stop from anyone)."""
@@ -129,7 +131,6 @@ class Hub:
             c = self.clients.get(cid)
             if c is None:
                 return False
-            c.beat = time.monotonic()
             if msg.get("type") == "bye":
                 c.said_bye = True
             return msg.get("type") == "stop" or self.controller == cid
@@ -145,15 +146,6 @@ class Hub:
         with self.lock:
             if self.stop_reason is None:
                 self.stop_reason = reason
-
-    def lost_controller(self) -> str | None:
-        """The reason to stop if the controlling tab has gone silent."""
-        with self.lock:
-            c = self.clients.get(self.controller) if self.controller is not None else None
-            if c is not None and time.monotonic() - c.beat > LOST_S:
-                return (f"the controlling tab was silent for more than {LOST_S:g} s "
-                        "(connection lost)")
-        return None
 
     def publish(self, state: dict[str, Any]) -> None:
         state["seq"] = self.seq + 1
@@ -184,9 +176,6 @@ def run_loop(hub: Hub, live: Any, scene: Any, *, teach_per_cycle: int = 1) -> st
             sent = _apply(live, scene, hub, msg)
             if sent is not None and msg.get("type") == "drag":
                 received.append(sent)
-        lost = hub.lost_controller()
-        if lost:
-            hub.request_stop(lost)
         if hub.stop_reason is not None:
             return hub.stop_reason
         scene.tick(teach_per_cycle)
@@ -318,7 +307,7 @@ async def websocket(request: web.Request) -> web.StreamResponse:
         return web.Response(status=403, text="token required\n")
     if not _origin_ok(request):
         return web.Response(status=403, text="websocket from another origin refused\n")
-    ws = web.WebSocketResponse(max_msg_size=4 * 1024 * 1024)
+    ws = web.WebSocketResponse(max_msg_size=4 * 1024 * 1024, heartbeat=PING_S)
     await ws.prepare(request)
     request.app[SOCKETS].add(ws)
     client = hub.join()
@@ -337,7 +326,7 @@ async def websocket(request: web.Request) -> web.StreamResponse:
             if data.get("type") == "control":
                 hub.take_control(client.id)
                 continue
-            if hub.heard(client.id, data) and data.get("type") not in ("beat", "bye"):
+            if hub.heard(client.id, data) and data.get("type") != "bye":
                 hub.commands.put((client.id, data, time.time()))
     finally:
         sender.cancel()

@@ -68,7 +68,7 @@ def test_dragging_the_target_moves_the_commanded_tip_there(browser: Any, ui_fact
     _drag(page, start, goal)
     target = r.live.teleop.state.target
     # the mouse is quantised to pixels: the target is the world point under the last pixel
-    assert math.dist(target, goal) < 0.002
+    assert math.dist(target, goal) < 0.002, (r.hub.stop_reason, r.hub.roles(), r.result)
     assert _wait(lambda: math.dist(_tip(r), target) < 1e-3), (_tip(r), target)
     page.close()
 
@@ -108,7 +108,7 @@ def test_teach_mode_keeps_the_margin_from_an_added_obstacle(browser: Any, ui_fac
     page.mouse.click(*_screen(page, -0.02, 0.175))
     assert _wait(lambda: len(r.scene.obstacles) == len(r.live.config.obstacles) + 1)
     added = r.scene.obstacles[-1]
-    assert math.dist(added.center, (-0.02, 0.175)) < 1e-3 and added.radius == 0.02
+    assert math.dist(added.center, (-0.02, 0.175)) < 2e-3 and added.radius == 0.02  # ~1 mm/px
     seen: list[float] = []
     _drag(page, tuple(tip0), (-0.10, 0.16), steps=20, hold_s=0.3)
     for _ in range(60):

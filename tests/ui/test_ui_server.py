@@ -23,6 +23,12 @@ def _base(url: str) -> str:
     return f"{u.scheme}://{u.netloc}"
 
 
+async def _drain(ws: Any) -> None:
+    """Read (and so answer the server's pings) as a browser does, until the socket closes."""
+    async for _ in ws:
+        pass
+
+
 async def _get(url: str, **kw: Any) -> tuple[int, str]:
     async with aiohttp.ClientSession() as s, s.get(url, **kw) as r:
         return r.status, await r.text()
@@ -96,6 +102,7 @@ def test_one_tab_controls_the_others_watch_and_a_closed_tab_leaves_the_arm_holdi
                 b = await s.ws_connect(base + "/ws")
                 ha = json.loads((await a.receive()).data)
                 hb = json.loads((await b.receive()).data)
+                readers = [asyncio.ensure_future(_drain(w)) for w in (a, b)]
                 # the viewer's drag is ignored, the controller's taken
                 await b.send_json({"type": "drag", "link": n - 1, "x": 0.05, "y": 0.15})
                 await asyncio.sleep(0.3)
@@ -113,6 +120,7 @@ def test_one_tab_controls_the_others_watch_and_a_closed_tab_leaves_the_arm_holdi
                 await asyncio.sleep(0.1)
                 assert json.loads(r.hub.snapshot)["roles"]["controller"] == hb["id"]
                 await b.close()
+                await asyncio.gather(*readers)
 
         asyncio.run(check())
         assert r.thread.is_alive()
@@ -120,18 +128,20 @@ def test_one_tab_controls_the_others_watch_and_a_closed_tab_leaves_the_arm_holdi
         r.stop()
 
 
-def test_a_silent_controlling_tab_stops_the_arm_within_half_a_second() -> None:
+def test_a_lost_connection_of_the_controlling_tab_stops_the_arm_within_half_a_second(
+) -> None:
     r = start_ui(torque_off_config())
     try:
         base = _base(r.url)
 
         async def check() -> float:
+            # A client that does not answer the server's pings: a network that went away
+            # without closing the connection.
             async with aiohttp.ClientSession() as s:
-                ws = await s.ws_connect(base + "/ws")
+                ws = await s.ws_connect(base + "/ws", autoping=False)
                 await ws.receive()
-                await ws.send_json({"type": "beat"})
-                last = time.monotonic()
-                # the connection stays open but nothing more arrives: a lost network
+                await ws.send_json({"type": "drag", "link": 2, "x": 0.18, "y": -0.06})
+                last = time.monotonic()  # its last word
                 while r.hub.stop_reason is None and time.monotonic() - last < 5:
                     await asyncio.sleep(0.005)
                 took = time.monotonic() - last
@@ -139,11 +149,11 @@ def test_a_silent_controlling_tab_stops_the_arm_within_half_a_second() -> None:
                 return took
 
         took = asyncio.run(check())
-        assert "silent" in (r.hub.stop_reason or "")
+        assert "connection was lost" in (r.hub.stop_reason or "")
         assert took < 0.5
         r.thread.join(30)
-        assert not any(r.chain.servo(i).torque_enabled for i in r.live.config.ids)
-        assert "silent" in r.result[0]
+        assert not any(r.chain.servo(i).torque_enabled for i in r.live.config.ids)  # on_exit
+        assert "connection was lost" in r.result[0]
     finally:
         if r.thread.is_alive():
             r.stop()
@@ -158,6 +168,7 @@ def test_commands_from_the_page_never_raise_and_bad_ones_say_why() -> None:
             async with aiohttp.ClientSession() as s:
                 ws = await s.ws_connect(base + "/ws")
                 await ws.receive()
+                reader = asyncio.ensure_future(_drain(ws))
                 for msg in ({"type": "drag", "link": 99, "x": 1, "y": 1},
                             {"type": "drag", "link": 2, "x": "a"},
                             {"type": "teach_move", "index": 42, "x": 0, "y": 0},
@@ -165,9 +176,9 @@ def test_commands_from_the_page_never_raise_and_bad_ones_say_why() -> None:
                             {"type": "teach_load", "name": "x.yaml", "text": "arm: [1"},
                             {"type": "key", "key": "m"}, "not json", [1, 2]):
                     await ws.send_str(msg if isinstance(msg, str) else json.dumps(msg))
-                    await ws.send_json({"type": "beat"})
                 await asyncio.sleep(0.4)
                 await ws.close()
+                await reader
 
         asyncio.run(check())
         assert r.thread.is_alive() and r.hub.stop_reason is None

@@ -9,7 +9,6 @@ const KEYMAP = { ArrowUp: "up", ArrowDown: "down", ArrowLeft: "left", ArrowRight
 const LETTERS = "wasdhmotq";
 const PICK_PX = 14;   // a joint within this many pixels of the mouse is under it
 const CLICK_PX = 4;   // a press that moves less than this is a click (lock), not a drag
-const BEAT_MS = 100;  // the controlling tab's heartbeat (the server stops after 0.4 s of silence)
 
 const params = new URLSearchParams(location.search);
 const token = params.get("token");
@@ -43,7 +42,6 @@ ws.onmessage = (ev) => {
 };
 ws.onclose = () => { $("role").textContent = "disconnected"; };
 
-setInterval(() => { if (isController()) send({ type: "beat" }); }, BEAT_MS);
 window.addEventListener("pagehide", () => {
   send({ type: "bye" });
   ws.close(1000, "tab closed");
