@@ -86,14 +86,19 @@ def latency(browser: Any, moves: int) -> dict[str, Any]:
         tip = tuple(run.live.command_tip())
         _circle_drag(page, (0.13, -0.05), 0.04, moves, 0.03, tip)
         time.sleep(0.2)
-        lat = np.asarray(run.hub.latencies_ms)
+        parts = np.asarray(run.hub.latencies_ms).reshape(-1, 2)
+        lat = parts.sum(axis=1)
         period_ms = run.live.period * 1000
         page.close()
     finally:
         run.stop("benchmark over")
     return {"moves": int(lat.size), "period_ms": period_ms,
             "median_ms": float(np.median(lat)), "p95_ms": float(np.percentile(lat, 95)),
-            "max_ms": float(lat.max()), "goal_ms": period_ms + LATENCY_SLACK_MS}
+            "max_ms": float(lat.max()), "goal_ms": period_ms + LATENCY_SLACK_MS,
+            "hop_median_ms": float(np.median(parts[:, 0])),
+            "hop_p95_ms": float(np.percentile(parts[:, 0], 95)),
+            "wait_median_ms": float(np.median(parts[:, 1])),
+            "wait_p95_ms": float(np.percentile(parts[:, 1], 95))}
 
 
 def frames(browser: Any, seconds: float) -> dict[str, Any]:
@@ -152,6 +157,9 @@ def cmd_bench_ui(args: argparse.Namespace) -> int:
           f"median {lat['median_ms']:.1f} ms, p95 {lat['p95_ms']:.1f} ms, max "
           f"{lat['max_ms']:.1f} ms; goal <= {lat['goal_ms']:.0f} ms "
           f"{'ok' if ok_lat else 'MISSED'}")
+    print(f"  page -> server: median {lat['hop_median_ms']:.1f} ms, p95 {lat['hop_p95_ms']:.1f} ms;"
+          f" server -> goal write: median {lat['wait_median_ms']:.1f} ms, p95 "
+          f"{lat['wait_p95_ms']:.1f} ms (the wait for the next cycle is up to one)")
     print(f"page frame rate, {fr['links']} links moving: {fr['fps']:.1f} frames/s; goal >= "
           f"{GOAL_FPS:.0f} {'ok' if ok_fps else 'MISSED'}")
     return 0 if ok_lat and ok_fps else 1

@@ -2,7 +2,7 @@
 
 Two threads share a `Hub`: the control loop (`run_loop`, the thread that owns the session: it
 drains the page's commands before every cycle, runs the controller and the A2 scene, and
-publishes one JSON snapshot per cycle) and the server (`serve`, an asyncio loop in a thread of
+publishes a JSON snapshot at up to 50 Hz) and the server (`serve`, an asyncio loop in a thread of
 its own: the page, its static files and one websocket per tab that sends the newest snapshot at
 up to 50 Hz). Nothing in the server thread touches the controller.
 
@@ -92,7 +92,9 @@ class Hub:
         self._next_id = 1
         self.stop_reason: str | None = None  # set once: the loop ends and applies on_exit
         self.finished = threading.Event()  # the session is over (the arm is in on_exit state)
-        self.latencies_ms: collections.deque[float] = collections.deque(maxlen=10_000)
+        # per drag: (page event -> server received, received -> goals written), ms
+        self.latencies_ms: collections.deque[tuple[float, float]] = collections.deque(
+            maxlen=10_000)
 
     # --- clients (server thread) -------------------------------------------------------------
 
@@ -161,10 +163,10 @@ class Hub:
 def run_loop(hub: Hub, live: Any, scene: Any, *, teach_per_cycle: int = 1) -> str:
     """Cycle until a Stop (or a lost operator); returns why it stopped. The caller's session
     then applies the exit policy. Runs in the thread that owns the session."""
-    stats_at = -math.inf
+    stats_at = published_at = -math.inf
     stats: dict[str, Any] = {}
     while True:
-        received: list[float] = []
+        received: list[tuple[float, float]] = []  # (page's send time, received), epoch s
         while True:
             try:
                 cid, msg, t_recv = hub.commands.get_nowait()
@@ -175,16 +177,19 @@ def run_loop(hub: Hub, live: Any, scene: Any, *, teach_per_cycle: int = 1) -> st
                 continue
             sent = _apply(live, scene, hub, msg)
             if sent is not None and msg.get("type") == "drag":
-                received.append(sent)
+                received.append((sent, t_recv))
         if hub.stop_reason is not None:
             return hub.stop_reason
         scene.tick(teach_per_cycle)
         started = time.time()
         cyc = live.tick()
         written = started + cyc.work_s  # the goals were written within the cycle's work
-        for t_client in received:
-            hub.latencies_ms.append((written - t_client) * 1000.0)
+        for t_page, t_recv in received:
+            hub.latencies_ms.append(((t_recv - t_page) * 1e3, (written - t_recv) * 1e3))
         now = time.monotonic()
+        if now - published_at < SEND_PERIOD_S:
+            continue  # the tabs get 50 snapshots a second at most; building one costs ~0.8 ms
+        published_at = now
         live_state = live.snapshot(with_stats=now - stats_at >= STATS_EVERY_S)
         if "rate_hz" in live_state:
             stats_at = now

@@ -352,7 +352,7 @@ def load_scene(text: str, filename: str) -> TeachScene:
     drag = next((Drag(t.link, t.position) for t in problem.targets if t.position is not None),
                 None)
     locks = [t.link for t in problem.targets if t.position is None]
-    scene = TeachScene(problem.arm, problem.start, problem.obstacles, problem.settings, locks)
+    scene = TeachScene(problem.arm, problem.start, problem.obstacles, problem.solver, locks)
     if drag is not None:
         scene.set_drag(drag.link, *drag.position)
     return scene
@@ -376,4 +376,4 @@ def _from_a2(data: dict[str, Any], where: str) -> TeachScene:
              for link in data.get("links") if isinstance(link, dict)}
     locked = {str(j.get("id")) for j in joints if isinstance(j, dict) and j.get("locked")}
     locks = [i for i, name in enumerate(problem.arm.names) if names.get(name) in locked]
-    return TeachScene(problem.arm, problem.start, problem.obstacles, problem.settings, locks)
+    return TeachScene(problem.arm, problem.start, problem.obstacles, problem.solver, locks)
