@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import time
 from pathlib import Path
@@ -45,17 +46,21 @@ def twelve_link_config() -> Any:
 
 
 def find_chromium() -> str | None:
-    return shutil.which("chromium") or shutil.which("chromium-browser")
+    """The system's chromium (ARMCTL_CHROMIUM overrides), or None."""
+    return (os.environ.get("ARMCTL_CHROMIUM") or shutil.which("chromium")
+            or shutil.which("chromium-browser"))
 
 
-def _page(browser: Any, url: str) -> Any:
-    page = browser.new_page(viewport={"width": 1200, "height": 720})
+def open_page(browser: Any, url: str, width: int = 1200, height: int = 720) -> Any:
+    """A tab on `armctl ui`'s page, once it has its first snapshot."""
+    page = browser.new_page(viewport={"width": width, "height": height})
     page.goto(url)
     page.wait_for_function("window.armctl && window.armctl.state && window.armctl.state.live")
     return page
 
 
-def _to_page(page: Any, x: float, y: float) -> tuple[float, float]:
+def page_point(page: Any, x: float, y: float) -> tuple[float, float]:
+    """The page (viewport) pixel of the world point (x, y) m, through the page's transform."""
     return page.evaluate(
         """([x, y]) => { const [cx, cy] = window.armctl.toScreen(x, y);
         const c = document.getElementById('view'); const r = c.getBoundingClientRect();
@@ -66,11 +71,11 @@ def _to_page(page: Any, x: float, y: float) -> tuple[float, float]:
 def _circle_drag(page: Any, centre: tuple[float, float], radius: float, moves: int,
                  pause_s: float, start: tuple[float, float]) -> None:
     """Press on `start` (the tip) and move the mouse around a circle, `moves` events."""
-    page.mouse.move(*_to_page(page, *start))
+    page.mouse.move(*page_point(page, *start))
     page.mouse.down()
     for k in range(moves):
         a = 2 * np.pi * k / max(moves, 1)
-        page.mouse.move(*_to_page(page, centre[0] + radius * np.cos(a),
+        page.mouse.move(*page_point(page, centre[0] + radius * np.cos(a),
                                   centre[1] + radius * np.sin(a)))
         time.sleep(pause_s)
     page.mouse.up()
@@ -82,7 +87,7 @@ def latency(browser: Any, moves: int) -> dict[str, Any]:
 
     run = start_background(default_config())
     try:
-        page = _page(browser, run.url)
+        page = open_page(browser, run.url)
         tip = tuple(run.live.command_tip())
         _circle_drag(page, (0.13, -0.05), 0.04, moves, 0.03, tip)
         time.sleep(0.2)
@@ -107,11 +112,11 @@ def frames(browser: Any, seconds: float) -> dict[str, Any]:
     config = twelve_link_config()
     run = start_background(config)
     try:
-        page = _page(browser, run.url)
+        page = open_page(browser, run.url)
         tip = tuple(run.live.command_tip())
-        page.mouse.move(*_to_page(page, *tip))
+        page.mouse.move(*page_point(page, *tip))
         page.mouse.down()
-        page.mouse.move(*_to_page(page, 0.15, 0.30), steps=10)
+        page.mouse.move(*page_point(page, 0.15, 0.30), steps=10)
         page.mouse.up()
         fps = page.evaluate(
             """(ms) => new Promise((done) => { const f0 = window.armctl.frames;

@@ -3,21 +3,17 @@ and a headless chromium for the end-to-end tests (skipped, with the reason, wher
 
 from __future__ import annotations
 
-import os
-import shutil
 from collections.abc import Callable, Iterator
 from dataclasses import replace
 from typing import Any
 
 import pytest
 
+from armctl.bench.ui import CHROME_ARGS, find_chromium
 from armctl.config import ArmConfig, default_config
 from armctl.ui.server import Background, start_background
 
-CHROMIUM = os.environ.get("ARMCTL_CHROMIUM") or shutil.which("chromium") or shutil.which(
-    "chromium-browser")
-CHROME_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-               "--disable-component-update", "--disable-sync", "--no-first-run"]
+CHROMIUM = find_chromium()
 
 
 def start_ui(config: ArmConfig | None = None, host: str = "127.0.0.1") -> Background:

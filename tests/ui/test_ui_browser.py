@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from armctl.bench.ui import open_page, page_point
 from armctl.kinematics.fk import forward
 
 from .conftest import torque_off_config
@@ -18,19 +19,11 @@ DOCS = Path(__file__).resolve().parents[2] / "docs"
 
 
 def _open(browser: Any, r: Any, *, width: int = 1200, height: int = 720) -> Any:
-    page = browser.new_page(viewport={"width": width, "height": height})
-    page.goto(r.url)
-    page.wait_for_function("window.armctl && window.armctl.state && window.armctl.state.live")
-    return page
+    return open_page(browser, r.url, width, height)
 
 
 def _screen(page: Any, x: float, y: float) -> tuple[float, float]:
-    """Page (viewport) pixels of the world point (x, y) m, through the page's own transform."""
-    return page.evaluate(
-        """([x, y]) => { const [cx, cy] = window.armctl.toScreen(x, y);
-        const c = document.getElementById('view'); const r = c.getBoundingClientRect();
-        return [r.left + cx * r.width / c.width, r.top + cy * r.height / c.height]; }""",
-        [x, y])
+    return page_point(page, x, y)
 
 
 def _drag(page: Any, start: tuple[float, float], end: tuple[float, float], steps: int = 15,
