@@ -46,12 +46,6 @@ PING_S = 0.2
 SEND_PERIOD_S = 0.02  # snapshots to each tab at up to 50 Hz; the page draws at its own rate
 STATS_EVERY_S = 0.5  # the loop's rate and worst cycle, recomputed this often
 CLEAN_CLOSES = (WSCloseCode.OK, WSCloseCode.GOING_AWAY)
-LIVE_COMMANDS = ("drag", "release", "key", "lock", "hold", "resume", "home", "torque",
-                 "settings")
-TEACH_COMMANDS = ("teach_drag", "teach_release", "teach_lock", "teach_settings", "teach_step",
-                  "teach_run", "teach_add", "teach_move", "teach_delete", "teach_load",
-                  "teach_save", "teach_reset")
-
 
 def needs_token(host: str) -> bool:
     """Only 127.0.0.1 (the default) is open without the token; any other address needs it."""
@@ -218,13 +212,15 @@ def _apply(live: Any, scene: Any, hub: Hub, msg: dict[str, Any]) -> float | None
             live.drag(link, x, y)
             t = _number(msg, "t")
             return None if t is None else t / 1000.0
-        if kind == "release" or kind == "hold":
+        if kind == "hold":
             live.hold()
         elif kind == "resume":
             live.resume()
         elif kind == "key" and isinstance(msg.get("key"), str):
             if msg["key"] == "q":
                 hub.request_stop("q pressed in the browser")
+            elif msg["key"] == "h":
+                live.home()  # teleop's home, and the locks let go
             else:
                 live.key(msg["key"])
         elif kind == "lock":
@@ -282,7 +278,23 @@ def make_app(hub: Hub) -> web.Application:
     return app
 
 
+def _host_ok(request: web.Request) -> bool:
+    """The page must be asked for by address (an IP literal or localhost), never by another
+    name: a site whose name is made to resolve to this machine (DNS rebinding) would otherwise
+    be same-origin with the page and drive the arm through a visitor's browser."""
+    name = request.url.host or ""
+    if name == "localhost":
+        return True
+    try:
+        ipaddress.ip_address(name.strip("[]"))
+    except ValueError:
+        return False
+    return True
+
+
 def _token_ok(hub: Hub, request: web.Request) -> bool:
+    if not _host_ok(request):
+        return False
     if hub.token is None:
         return True
     given = request.query.get("token", "")

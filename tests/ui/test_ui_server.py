@@ -55,6 +55,8 @@ def test_a_server_on_another_address_refuses_what_lacks_the_token() -> None:
             assert (await _get(base + "/?token=wrong"))[0] == 403
             status, text = await _get(r.url)
             assert status == 200 and "armctl ui" in text
+            # the right token, asked for by a name instead of the address (DNS rebinding)
+            assert (await _get(r.url, headers={"Host": "evil.example:80"}))[0] == 403
             async with aiohttp.ClientSession() as s:
                 with pytest.raises(aiohttp.WSServerHandshakeError):
                     await s.ws_connect(base + "/ws")
@@ -79,6 +81,8 @@ def test_only_the_static_folder_is_served() -> None:
         async def check() -> None:
             status, text = await _get(base + "/static/app.js")
             assert status == 200 and "requestAnimationFrame" in text
+            assert (await _get(base + "/"))[0] == 200
+            assert (await _get(base + "/", headers={"Host": "rebound.example:8477"}))[0] == 403
             for sneaky in ("/static/../server.py", "/static/%2e%2e/server.py",
                            "/static/..%2fserver.py", "/static/../../config.py"):
                 status, text = await _get(base + sneaky)
@@ -189,3 +193,28 @@ def test_commands_from_the_page_never_raise_and_bad_ones_say_why() -> None:
         assert forward(r.live.arm, q).tips.shape == (3, 2)
     finally:
         r.stop()
+
+
+def test_the_command_refuses_bad_flags_with_one_line(capsys) -> None:
+    from armctl.cli import main
+
+    assert main(["ui", "--host", "example.com"]) == 2
+    assert main(["ui", "--http-port", "70000"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["armctl ui: --host 'example.com': give an IP address such as 127.0.0.1",
+                   "armctl ui: --http-port must be 0..65535, got 70000"]
+
+
+def test_a_taken_http_port_is_refused_before_the_arm_is_touched() -> None:
+    import socket
+
+    from armctl.config import default_config
+    from armctl.errors import InputError
+    from armctl.ui.server import run_ui
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with pytest.raises(InputError, match=f"cannot serve on 127.0.0.1:{port}"):
+            run_ui(default_config(), http_port=port)
