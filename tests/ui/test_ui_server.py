@@ -163,6 +163,32 @@ def test_a_lost_connection_of_the_controlling_tab_stops_the_arm_within_half_a_se
             r.stop()
 
 
+def test_a_watching_tab_can_stop_the_arm_but_not_drive_it() -> None:
+    r = start_ui(torque_off_config())
+    try:
+        base = _base(r.url)
+
+        async def check() -> None:
+            async with aiohttp.ClientSession() as s:
+                a = await s.ws_connect(base + "/ws")
+                b = await s.ws_connect(base + "/ws")
+                await a.receive()
+                await b.receive()
+                readers = [asyncio.ensure_future(_drain(w)) for w in (a, b)]
+                await b.send_json({"type": "home"})
+                await b.send_json({"type": "stop", "why": "Stop pressed in a watching tab"})
+                await asyncio.gather(*readers)  # the server ends and closes both
+
+        asyncio.run(check())
+        r.thread.join(30)
+        assert r.result == ["Stop pressed in a watching tab"]
+        assert "homing" not in r.live.teleop.state.message  # the watcher's Home was ignored
+        assert not any(r.chain.servo(i).torque_enabled for i in r.live.config.ids)
+    finally:
+        if r.thread.is_alive():
+            r.stop()
+
+
 def test_commands_from_the_page_never_raise_and_bad_ones_say_why() -> None:
     r = start_ui()
     try:
