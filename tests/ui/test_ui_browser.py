@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 
 from armctl.bench.ui import open_page, page_point
 from armctl.kinematics.fk import forward
@@ -63,6 +64,14 @@ def test_dragging_the_target_moves_the_commanded_tip_there(browser: Any, ui_fact
     # the mouse is quantised to pixels: the target is the world point under the last pixel
     assert math.dist(target, goal) < 0.002, (r.hub.stop_reason, r.hub.roles(), r.result)
     assert _wait(lambda: math.dist(_tip(r), target) < 1e-3), (_tip(r), target)
+    # teleop's keys work in the page: up moves the target one step (5 mm), + makes steps 10 mm
+    page.keyboard.press("ArrowUp")
+    assert _wait(lambda: r.live.teleop.state.target[1] == pytest.approx(target[1] + 0.005), 2)
+    page.keyboard.press("+")
+    page.keyboard.press("d")
+    assert _wait(lambda: r.live.teleop.state.target[0] == pytest.approx(target[0] + 0.01), 2)
+    moved = r.live.teleop.state.target
+    assert _wait(lambda: math.dist(_tip(r), moved) < 1e-3)
     page.close()
 
 
