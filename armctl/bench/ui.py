@@ -122,12 +122,10 @@ def frames(browser: Any, seconds: float) -> dict[str, Any]:
             """(ms) => new Promise((done) => { const f0 = window.armctl.frames;
             const t0 = performance.now(); setTimeout(() => done((window.armctl.frames - f0)
             * 1000 / (performance.now() - t0)), ms); })""", seconds * 1000)
-        moving = run.live.c.last.speed
         page.close()
     finally:
         run.stop("benchmark over")
-    return {"links": config.arm.n, "fps": float(fps), "goal_fps": GOAL_FPS,
-            "arm_speed": float(moving)}
+    return {"links": config.arm.n, "fps": float(fps), "goal_fps": GOAL_FPS}
 
 
 def register(sub: argparse._SubParsersAction) -> None:

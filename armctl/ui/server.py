@@ -9,7 +9,7 @@ up to 50 Hz). Nothing in the server thread touches the controller.
 Safety, as `move`/`teleop`: the session holds the port lock and applies ``control.on_exit`` on
 every way out. One tab controls at a time (the first to ask); any number watch. A tab that
 closes (a clean websocket close) leaves the arm holding and control free; a connection that
-stops answering the server's pings (`PING_S`) or breaks without a close is a lost operator, and
+stops answering the server's pings (`LOST_S`) or breaks without a close is a lost operator, and
 the run stops (the exit policy) within 0.5 s. Stop works from any tab.
 
 Security: on 127.0.0.1 anyone on this machine may connect (as with teleop). Bound to any other
@@ -38,11 +38,13 @@ from typing import Any
 from aiohttp import WSCloseCode, WSMsgType, web
 
 STATIC = Path(__file__).with_name("static")
-# The server pings every tab this often and drops one that has not answered within half of it:
-# a broken connection is noticed within 1.5 x PING_S (0.3 s) and, if it was the controlling
-# tab's, the arm stops. Browsers answer pings in their network stack, not in the page's
-# JavaScript, so a tab in the background (whose timers Chrome slows to 1 Hz) is not "lost".
-PING_S = 0.2
+# The server pings every tab every PING_S and counts a tab that has sent nothing (no pong, no
+# message) for LOST_S as lost: if it was the controlling tab, the arm stops, within 0.5 s of its
+# last word. Browsers answer pings in their network stack, not in the page's JavaScript, so a
+# tab in the background (whose timers Chrome slows to 1 Hz) is not "lost"; four pings in a row
+# must go unanswered, so a loaded machine's hiccup is not either.
+PING_S = 0.1
+LOST_S = 0.4
 SEND_PERIOD_S = 0.02  # snapshots to each tab at up to 50 Hz; the page draws at its own rate
 STATS_EVERY_S = 0.5  # the loop's rate and worst cycle, recomputed this often
 CLEAN_CLOSES = (WSCloseCode.OK, WSCloseCode.GOING_AWAY)
@@ -68,6 +70,8 @@ def check_host(host: str) -> None:
 class Client:
     id: int
     said_bye: bool = False  # the page said it is closing (pagehide): a clean end
+    heard: float = 0.0  # the server loop's time of its last frame (a pong or a message)
+    lost: bool = False  # dropped by the server for not answering
 
 
 class Hub:
@@ -111,6 +115,7 @@ class Hub:
         """A tab went away: a clean close holds the arm; a broken connection stops it."""
         with self.lock:
             c = self.clients.pop(cid, None)
+            clean = clean and not (c is not None and c.lost)
             was = self.controller == cid
             if was:
                 self.controller = None
@@ -324,14 +329,19 @@ async def websocket(request: web.Request) -> web.StreamResponse:
         return web.Response(status=403, text="token required\n")
     if not _origin_ok(request):
         return web.Response(status=403, text="websocket from another origin refused\n")
-    ws = web.WebSocketResponse(max_msg_size=4 * 1024 * 1024, heartbeat=PING_S)
+    ws = web.WebSocketResponse(max_msg_size=4 * 1024 * 1024, autoping=False)
     await ws.prepare(request)
     request.app[SOCKETS].add(ws)
     client = hub.join()
+    loop = asyncio.get_running_loop()
+    client.heard = loop.time()
     await ws.send_json({"type": "hello", "id": client.id, "description": hub.description})
-    sender = asyncio.ensure_future(_send_snapshots(ws, hub))
+    sender = asyncio.ensure_future(_send_snapshots(ws, hub, client))
     try:
         async for msg in ws:
+            client.heard = loop.time()
+            if msg.type == WSMsgType.PING:
+                await ws.pong(msg.data)
             if msg.type != WSMsgType.TEXT:
                 continue
             try:
@@ -354,9 +364,22 @@ async def websocket(request: web.Request) -> web.StreamResponse:
     return ws
 
 
-async def _send_snapshots(ws: web.WebSocketResponse, hub: Hub) -> None:
+async def _send_snapshots(ws: web.WebSocketResponse, hub: Hub, client: Client) -> None:
+    """The newest snapshot at up to 50 Hz, a ping every PING_S, and the lost-tab check."""
+    loop = asyncio.get_running_loop()
     seq = -1
+    next_ping = 0.0
     while not ws.closed:
+        now = loop.time()
+        if now - client.heard > LOST_S:
+            await asyncio.sleep(0.01)  # let frames that arrived while this loop was late in
+            if loop.time() - client.heard > LOST_S + 0.01:
+                client.lost = True
+                await ws.close(code=WSCloseCode.POLICY_VIOLATION, message=b"no answer to pings")
+                return
+        if now >= next_ping:
+            next_ping = now + PING_S
+            await ws.ping()
         if hub.seq != seq:
             seq = hub.seq
             await ws.send_str(hub.snapshot)
@@ -502,8 +525,7 @@ def start_background(config: Any, host: str = "127.0.0.1", port: str | None = No
     result: list[Any] = []
 
     def on_ready(server: Server, hub: Hub, live: Any, scene: Any) -> None:
-        box.update(url=server.url, hub=hub, live=live, scene=scene,
-                   chain=getattr(getattr(live.c.joints, "port", None), "chain", None))
+        box.update(url=server.url, hub=hub, live=live, scene=scene, chain=live.sim_chain)
         ready.set()
 
     def run() -> None:

@@ -178,6 +178,12 @@ class LiveArm:
     def period(self) -> float:
         return self.c.period
 
+    @property
+    def sim_chain(self) -> Any:
+        """The simulated servos behind an in-process `--port sim` (None otherwise): what the
+        arm really did, for tests and benchmarks."""
+        return getattr(getattr(self.c.joints, "port", None), "chain", None)
+
     def command_tip(self, link: int | None = None) -> np.ndarray:
         """Where the commanded pose puts link `link`'s tip (default the last)."""
         q = self.c.q_cmd if self.c.q_cmd is not None else np.zeros(self.arm.n)

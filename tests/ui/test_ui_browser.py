@@ -128,9 +128,10 @@ def test_closing_the_tab_holds_and_stop_applies_the_exit_policy(browser: Any,
                                                                ui_factory) -> None:
     r = ui_factory(torque_off_config())
     page = _open(browser, r)
-    page.close()  # the tab goes: the arm holds, armctl ui goes on
+    # the tab goes as a user closes it (its pagehide runs): the arm holds, armctl ui goes on
+    page.close(run_before_unload=True)
     assert _wait(lambda: r.hub.roles()["controller"] is None, 3)
-    assert _wait(lambda: r.live.c.holding, 1) and r.thread.is_alive()
+    assert _wait(lambda: r.live.c.holding, 1) and r.thread.is_alive(), r.hub.stop_reason
     page = _open(browser, r)
     assert _wait(lambda: r.hub.roles()["controller"] is not None, 3)
     assert all(r.chain.servo(i).torque_enabled for i in r.live.config.ids)

@@ -432,6 +432,11 @@ $("t-radius").onchange = (e) => {
 $("t-load").onchange = (e) => {
   const f = e.target.files[0];
   if (!f) return;
+  if (f.size > 1e6) {  // the server takes 4 MB messages at most; no scene is that big
+    $("message").textContent = `${f.name}: ${f.size} bytes is too big for a scene`;
+    e.target.value = "";
+    return;
+  }
   f.text().then((text) => send({ type: "teach_load", name: f.name, text }));
   e.target.value = "";
 };
