@@ -60,9 +60,10 @@ def test_dragging_the_target_moves_the_commanded_tip_there(browser: Any, ui_fact
     goal = (0.18, -0.06)  # from the stretched start, clear of the posts
     start = tuple(_tip(r))
     _drag(page, start, goal)
-    target = r.live.teleop.state.target
     # the mouse is quantised to pixels: the target is the world point under the last pixel
-    assert math.dist(target, goal) < 0.002, (r.hub.stop_reason, r.hub.roles(), r.result)
+    assert _wait(lambda: math.dist(r.live.teleop.state.target, goal) < 0.002), (
+        r.hub.stop_reason, r.hub.roles(), r.result)
+    target = r.live.teleop.state.target
     assert _wait(lambda: math.dist(_tip(r), target) < 1e-3), (_tip(r), target)
     # teleop's keys work in the page: up moves the target one step (5 mm), + makes steps 10 mm
     page.keyboard.press("ArrowUp")
@@ -79,6 +80,9 @@ def test_a_locked_joint_stays_while_another_is_dragged(browser: Any, ui_factory)
     r = ui_factory()
     page = _open(browser, r)
     _drag(page, tuple(_tip(r)), (0.17, -0.08))  # bend it first
+    # (the drag has reached the controller only once the target is there: settled before that
+    # would be settled on the old target)
+    assert _wait(lambda: math.dist(r.live.teleop.state.target, (0.17, -0.08)) < 2e-3)
     assert _wait(lambda: r.live.c.settled(1e-3)), (r.live.c.last, r.live.teleop.state)
     elbow = _tip(r, 1).copy()
     page.mouse.click(*_screen(page, *elbow))  # a click on joint 2 (the elbow) locks it
@@ -89,7 +93,9 @@ def test_a_locked_joint_stays_while_another_is_dragged(browser: Any, ui_factory)
     goal = elbow + np.array([d[0] * math.cos(a) - d[1] * math.sin(a),
                              d[0] * math.sin(a) + d[1] * math.cos(a)])
     _drag(page, tuple(tip), tuple(goal))
-    assert _wait(lambda: r.live.c.settled(1e-3)), (r.live.c.last, r.live.teleop.state)
+    assert _wait(lambda: math.dist(r.live.teleop.state.target, goal) < 1.5e-3)
+    # the last pixel's point may lie up to ~1 mm off the circle the hand's tip can reach
+    assert _wait(lambda: r.live.c.settled(3e-3)), (r.live.c.last, r.live.teleop.state)
     assert np.linalg.norm(_tip(r, 1) - elbow) < 1e-3
     assert np.linalg.norm(_tip(r) - goal) < 2e-3  # the last pixel's point, not exactly goal
     time.sleep(0.2)
