@@ -47,6 +47,7 @@ PING_S = 0.1
 LOST_S = 0.4
 SEND_PERIOD_S = 0.02  # snapshots to each tab at up to 50 Hz; the page draws at its own rate
 STATS_EVERY_S = 0.5  # the loop's rate and worst cycle, recomputed this often
+MAX_STEPS = 100  # iterations one Step may ask for: the control cycle runs them
 CLEAN_CLOSES = (WSCloseCode.OK, WSCloseCode.GOING_AWAY)
 
 def needs_token(host: str) -> bool:
@@ -126,7 +127,7 @@ class Hub:
             else:
                 self.request_stop("the controlling tab's connection was lost")
 
-    def heard(self, cid: int, msg: dict[str, Any]) -> bool:
+    def may_act(self, cid: int, msg: dict[str, Any]) -> bool:
         """Note a message; True if it may act (controller, or a Stop from anyone)."""
         with self.lock:
             c = self.clients.get(cid)
@@ -210,9 +211,9 @@ def _apply(live: Any, scene: Any, hub: Hub, msg: dict[str, Any]) -> float | None
     from armctl.errors import ArmctlError
 
     kind = msg.get("type")
-    link = int(_number(msg, "link", -1) or 0) if "link" in msg else -1
     x, y = _number(msg, "x", math.nan), _number(msg, "y", math.nan)
     try:
+        link = int(_number(msg, "link", -1) or 0)
         if kind == "drag":
             live.drag(link, x, y)
             t = _number(msg, "t")
@@ -246,7 +247,7 @@ def _apply(live: Any, scene: Any, hub: Hub, msg: dict[str, Any]) -> float | None
             scene.set_settings(msg.get("method"), msg.get("avoidance"),
                                _number(msg, "damping"), _number(msg, "margin"))
         elif kind == "teach_step":
-            scene.step(max(1, int(_number(msg, "n", 1) or 1)))
+            scene.step(min(MAX_STEPS, max(1, int(_number(msg, "n", 1) or 1))))
         elif kind == "teach_run":
             scene.running = bool(msg.get("on"))
         elif kind == "teach_add":
@@ -261,7 +262,7 @@ def _apply(live: Any, scene: Any, hub: Hub, msg: dict[str, Any]) -> float | None
             scene.save("a2" if msg.get("kind") == "a2" else "problem")
         elif kind == "teach_reset":
             scene.reset()
-    except (ArmctlError, IndexError, ValueError, TypeError) as exc:
+    except (ArmctlError, IndexError, ValueError, TypeError, OverflowError) as exc:
         scene.note(f"{kind}: {exc}")
     return None
 
@@ -353,7 +354,7 @@ async def websocket(request: web.Request) -> web.StreamResponse:
             if data.get("type") == "control":
                 hub.take_control(client.id)
                 continue
-            if hub.heard(client.id, data) and data.get("type") != "bye":
+            if hub.may_act(client.id, data) and data.get("type") != "bye":
                 hub.commands.put((client.id, data, time.time()))
     finally:
         sender.cancel()

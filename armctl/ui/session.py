@@ -37,7 +37,26 @@ def live_session(config: ArmConfig, port: str | None = None, *,
 
     warm_kernels(config)
     with session(config, port, log_path=log_path, realtime=True) as ctl:
+        _catch_up(ctl)
         yield LiveArm(ctl, config)
+
+
+def _catch_up(ctl: Controller) -> None:
+    """On a simulated arm paced to the wall clock, bring the simulated servos up to the wall
+    clock and start again from there if the session's start-up outran them.
+
+    The session pins the paced clock to the wall clock before the controller warms up and arms
+    the servos' bus watchdog; the servos' own clock stands still until the first cycle's sleep.
+    A start-up longer than the watchdog (a loaded machine, a spawned planner, a cold compile)
+    then arrives at the servos as that much time without a goal: the watchdog trips and the arm
+    never moves. Advancing them to now and enabling torque again (goal := present, watchdog
+    re-armed) starts the run from a consistent clock. Hardware has no such gap."""
+    inner = getattr(ctl.clock, "inner", None)
+    if inner is None or not hasattr(inner, "advance_to"):
+        return
+    if ctl.clock.now() - inner.now() > 0.05:
+        inner.advance_to(ctl.clock.now())
+        ctl.enable_torque()
 
 
 def warm_kernels(config: ArmConfig) -> None:
@@ -77,14 +96,12 @@ class LiveArm:
         self.teleop = Teleop(controller, config.home(), status=status,
                              tolerance=config.control.tolerance)
         self.locks: dict[int, tuple[float, float]] = {}  # locked link -> where its tip stays
-        self.dragging: int | None = None  # the link whose tip was dragged last (None: keys)
 
     # --- input ---------------------------------------------------------------------------------
 
     def key(self, name: str) -> None:
         """A teleop key (`armctl.control.teleop.KEYS`); `q` is the page's Stop, not handled here.
-        Keys move the tip target, so they end a drag of another joint."""
-        self.dragging = None
+        Keys move the tip target (teleop sets it alone), so the locks are added back."""
         self.teleop.press(name)
         self._lock_targets()
 
@@ -101,7 +118,6 @@ class LiveArm:
         else:
             point = (x, y)
             t.state = replace(t.state, held=False, message=f"dragging {self.arm.names[link]}")
-        self.dragging = link
         targets = [Target(link, point)] + self._holds(exclude=link)
         try:
             self.c.set_targets(targets)
@@ -132,11 +148,12 @@ class LiveArm:
         self._lock_targets()
 
     def _lock_targets(self) -> None:
-        """Add the locked tips as holds to the current targets (teleop sets only the tip)."""
-        if not self.locks:
-            return
-        current = [t for t in self.c.targets if t.link not in self.locks]
+        """The current targets with the locks as they are now (teleop sets only the tip; an
+        unlocked joint's hold goes)."""
+        current = [t for t in self.c.targets if not t.held and t.link not in self.locks]
         held = self._holds()
+        if current + held == list(self.c.targets):
+            return
         with contextlib.suppress(SafetyStop):
             holding = self.c.holding
             self.c.set_targets(current + held)
@@ -153,7 +170,6 @@ class LiveArm:
 
     def home(self) -> None:
         """Teleop's home (planned); every joint moves, so the locks are let go."""
-        self.dragging = None
         self.locks = {}
         self.teleop.press("h")
 

@@ -203,8 +203,11 @@ def test_commands_from_the_page_never_raise_and_bad_ones_say_why() -> None:
                             {"type": "drag", "link": 2, "x": "a"},
                             {"type": "teach_move", "index": 42, "x": 0, "y": 0},
                             {"type": "teach_add", "x": 0.1, "y": 0.1, "r": -1},
+                            '{"type": "drag", "link": Infinity, "x": 0.1, "y": 0.1}',
+                            '{"type": "teach_step", "n": 1e12}',
                             {"type": "teach_load", "name": "x.yaml", "text": "arm: [1"},
-                            {"type": "key", "key": "m"}, "not json", [1, 2]):
+                            {"type": "key", "key": "m"}, "not json", [1, 2],
+                            {"type": "lock", "link": 1}, {"type": "lock", "link": 1}):
                     await ws.send_str(msg if isinstance(msg, str) else json.dumps(msg))
                 await asyncio.sleep(0.4)
                 await ws.close()
@@ -213,6 +216,7 @@ def test_commands_from_the_page_never_raise_and_bad_ones_say_why() -> None:
         asyncio.run(check())
         assert r.thread.is_alive() and r.hub.stop_reason is None
         assert r.live.c.settings.method == "sdls"  # m after dls
+        assert not r.live.locks and not any(t.held for t in r.live.c.targets)  # unlocked again
         assert "not valid YAML" in r.scene.message
         q = r.live.c.q_cmd
         assert np.all(q >= r.live.c.lower) and np.all(q <= r.live.c.upper)
