@@ -1,6 +1,6 @@
 """Servo model facts, parsed from the control tables that dynamixel-sdk ships.
 
-Why: DESIGN.md says nothing the SDK already knows is retyped by hand. The SDK's
+Why: nothing the SDK already knows is retyped by hand (docs/architecture.md). The SDK's
 ``dynamixel_easy_sdk/control_table/dynamixel.model`` maps model numbers to files; each
 ``<model>.model`` file carries a ``[type info]`` section (tick of the zero / min / max position and
 the radian range), a ``[unit info]`` section (velocity scale) and a ``[control table]`` section
@@ -253,7 +253,7 @@ def model_by_name(name: str, protocol: float | None = None) -> ServoModel:
     close = [names[k] for k in difflib.get_close_matches(key, list(names), n=4, cutoff=0.6)]
     hint = f"; close matches: {', '.join(close)}" if close else ""
     raise ConfigError(
-        f"unknown Dynamixel model {name!r}{hint} (see `known_models()` for the full list)"
+        f"unknown Dynamixel model {name!r}{hint}; known: {', '.join(m.name for m in _all_models())}"
     )
 
 

@@ -100,7 +100,7 @@ def test_sigterm_mid_move_ends_holding_with_one_line(tmp_path):
         cwd=Path(__file__).resolve().parents[2], env={**os.environ, "PYTHONUNBUFFERED": "1"})
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None:
-        if log.exists() and log.read_text().count("\n") >= 20:
+        if log.exists() and log.read_text().count("\n") >= 21:  # the start record, 20 cycles
             break
         time.sleep(0.05)
     proc.send_signal(signal.SIGTERM)
@@ -118,6 +118,7 @@ def test_second_instance_on_the_same_port_is_refused(capsys, tmp_path):
     device = tmp_path / "ttyUSB9"
     device.touch()
     with PortLock(str(device)):  # the first controller on that port
-        code, _, err = run(capsys, "move", "0.1", "0.1", "--port", str(device))
+        code, _, err = run(capsys, "move", "0.1", "0.1", "--port", str(device), "--config",
+                           str(Path(__file__).parents[2] / "config" / "xl430_3link.yaml"))
     assert code == 1
     assert "in use by another armctl" in err and err.count("\n") == 1
