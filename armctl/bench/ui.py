@@ -55,7 +55,8 @@ def open_page(browser: Any, url: str, width: int = 1200, height: int = 720) -> A
     """A tab on `armctl ui`'s page, once it has its first snapshot."""
     page = browser.new_page(viewport={"width": width, "height": height})
     page.goto(url)
-    page.wait_for_function("window.armctl && window.armctl.state && window.armctl.state.live")
+    page.wait_for_function("window.armctl && window.armctl.state && window.armctl.state.live "
+                           "&& window.armctl.frames > 0")
     return page
 
 

@@ -69,7 +69,7 @@ def obstacles_json(obstacles: Sequence[Obstacle]) -> list[dict[str, Any]]:
 
 
 def _problem_obstacle(ob: Obstacle) -> dict[str, Any]:
-    """An obstacle as a problem file writes it (DESIGN.md)."""
+    """An obstacle as a problem file writes it (what `armctl.problem` reads back)."""
     if isinstance(ob, Circle):
         return {"center": list(ob.center), "radius": ob.radius}
     if isinstance(ob, HalfPlane):
@@ -294,7 +294,8 @@ class TeachScene:
         return {"joints": joints, "links": links, "obstacles": obstacles}
 
     def to_problem(self) -> dict[str, Any]:
-        """The scene as an armctl problem file (DESIGN.md): the drag and the locks as targets."""
+        """The scene as an armctl problem file (`armctl solve` reads it): the drag and the locks
+        as targets."""
         links = []
         for link in self.arm.links:
             item: dict[str, Any] = {"name": link.name, "length": link.length}

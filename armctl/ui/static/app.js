@@ -224,6 +224,8 @@ function draw() {
 function mm(v) { return v === null || v === undefined ? "-" : (v * 1000).toFixed(1) + " mm"; }
 
 function onState(s) {
+  const sc = scene();
+  if (sc) fit(sc);  // the mouse maps through the view at once, not only after the next frame
   const ctl = isController();
   $("role").textContent = ctl ? `controlling (tab ${ui.id}); ${s.roles.viewers} watching`
     : `watching: tab ${s.roles.controller ?? "none"} controls`;
@@ -457,6 +459,8 @@ function setMode(mode) {
   $("mode-teach").classList.toggle("on", mode === "teach");
   $("drive-panel").hidden = mode !== "drive";
   $("teach-panel").hidden = mode !== "teach";
+  const sc = scene();
+  if (sc) fit(sc);
 }
 ui.setMode = setMode;
 $("mode-drive").onclick = () => setMode("drive");
