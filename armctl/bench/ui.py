@@ -130,8 +130,13 @@ def frames(browser: Any, seconds: float) -> dict[str, Any]:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("ui", help="browser UI: mouse-to-goal latency and page frame rate "
-                       "(needs chromium)")
+    p = sub.add_parser(
+        "ui", help="browser UI: mouse-to-goal latency and page frame rate (needs chromium)",
+        description="Drive armctl ui's page in headless chromium: the time from a mouse move to "
+        "the goal write that used it (goal: one control period + 20 ms), and the page's frame "
+        "rate with a 12-link arm (goal: 30 frames/s).",
+        epilog="examples:\n  armctl bench ui\n  armctl bench ui --moves 500 --seconds 5",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--moves", type=int, default=200, help="mouse moves for the latency")
     p.add_argument("--seconds", type=float, default=3.0, help="seconds of frames counted")
     p.set_defaults(func=cmd_bench_ui)

@@ -10,7 +10,15 @@ from armctl.errors import InputError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("ui", help="drive and teach the arm from a browser (a local web page)")
+    p = sub.add_parser(
+        "ui", help="drive and teach the arm from a browser (a local web page)",
+        description="Serve a page that shows the arm live and drives it with the mouse and "
+        "teleop's keys (Stop, Hold, Home, torque), and teaches IK as the COMP 477 A2 framework "
+        "does (locks, methods, obstacles, A2 scenes and problem files). Prints the address to "
+        "open; Stop in the page or Ctrl-C ends it, the arm in control.on_exit state.",
+        epilog="examples:\n  armctl ui\n  armctl ui --config config/xl430_3link.yaml --port "
+        "/dev/ttyUSB0\n  armctl ui --host 192.168.1.20 --http-port 8477   # prints a token",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arm_options(p, realtime=False)  # always at wall-clock speed: a person watches it
     p.add_argument("--host", default="127.0.0.1",
                    help="address to serve on (default 127.0.0.1; any other needs the printed "
