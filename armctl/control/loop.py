@@ -258,6 +258,7 @@ class Controller:
         self.last: Cycle | None = None
         self.cycles = 0
         self._started = False
+        self._warmed = False
 
     # --- targets and settings, changeable between any two cycles -------------------------------
 
@@ -314,8 +315,7 @@ class Controller:
         self.follow(q)
         if not self._started:
             self._started = True
-            warm_cycle(self.arm, self.q_cmd, self._solver, self._clearance)
-            self._warm_planner()
+            self.warm_up()
             self.log_event("start", rate_hz=1.0 / self.period, joints=list(self.arm.names),
                            lower=self.lower, upper=self.upper, margin=self.settings.margin,
                            **self.limits.as_record())
@@ -459,14 +459,20 @@ class Controller:
 
     # --- the planner ---------------------------------------------------------------------------
 
-    def _warm_planner(self) -> None:
-        """On a wall clock, start the planner's worker now and let it compile (or load) its
-        kernels on a target behind an obstacle while the loop runs, so the first real plan is
-        quick."""
-        assert self.q_cmd is not None
+    def warm_up(self) -> None:
+        """Compile (or load) the cycle's kernels at the arm's pose and, on a wall clock, start
+        the planner's worker on a target behind an obstacle, so neither the first cycle nor the
+        first plan pays for it. Once; `start` calls it. A session on a simulated arm paced to the
+        wall clock calls it before pinning that clock: a compile after would reach the servos as
+        that much time without a goal, and their watchdog would trip."""
+        if self._warmed:
+            return
+        self._warmed = True
+        q = np.asarray(self.joints.read_positions(), dtype=float)
+        warm_cycle(self.arm, q, self._solver, self._clearance)
         if self.clock.simulated:
             return
-        problem = planner_warmup(self.arm, self.obstacles, self.settings, self.q_cmd)
+        problem = planner_warmup(self.arm, self.obstacles, self.settings, q)
         if problem is not None:
             self._planner.submit(problem)
 

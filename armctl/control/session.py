@@ -39,6 +39,11 @@ class PacedClock:
         self.inner = inner
         self._offset = inner.now() - time.monotonic()
 
+    def resync(self) -> None:
+        """Start again from the simulated clock's present: wall time spent before the run (a
+        compile) is not time the servos saw without a goal."""
+        self._offset = self.inner.now() - time.monotonic()
+
     def now(self) -> float:
         return time.monotonic() + self._offset
 
@@ -95,5 +100,8 @@ def session(
         stack.enter_context(ending(joints, control.on_exit, signals=signals, on_end=end,
                                    report=None if quiet else report))
         stack.callback(controller.close)
+        if isinstance(clock, PacedClock):
+            controller.warm_up()
+            clock.resync()
         controller.enable_torque()
         yield controller

@@ -35,47 +35,8 @@ def live_session(config: ArmConfig, port: str | None = None, *,
     on leaving, the arm is in ``control.on_exit`` state, whatever happened."""
     from armctl.control.session import session
 
-    warm_kernels(config)
     with session(config, port, log_path=log_path, realtime=True) as ctl:
-        _catch_up(ctl)
         yield LiveArm(ctl, config)
-
-
-def _catch_up(ctl: Controller) -> None:
-    """On a simulated arm paced to the wall clock, bring the simulated servos up to the wall
-    clock and start again from there if the session's start-up outran them.
-
-    The session pins the paced clock to the wall clock before the controller warms up and arms
-    the servos' bus watchdog; the servos' own clock stands still until the first cycle's sleep.
-    A start-up longer than the watchdog (a loaded machine, a spawned planner, a cold compile)
-    then arrives at the servos as that much time without a goal: the watchdog trips and the arm
-    never moves. Advancing them to now and enabling torque again (goal := present, watchdog
-    re-armed) starts the run from a consistent clock. Hardware has no such gap."""
-    inner = getattr(ctl.clock, "inner", None)
-    if inner is None or not hasattr(inner, "advance_to"):
-        return
-    if ctl.clock.now() - inner.now() > 0.05:
-        inner.advance_to(ctl.clock.now())
-        ctl.enable_torque()
-
-
-def warm_kernels(config: ArmConfig) -> None:
-    """Compile the controller's IK step and clearance (numba) before the session starts.
-
-    On a simulated arm paced to the wall clock, the session's own warm-up runs after the
-    simulated clock was pinned to the wall clock and before the servos' bus watchdog is armed,
-    so a cold compile there (tens of seconds on a fresh checkout) shows up as that much
-    simulated time without a goal in the first cycle: the watchdog trips and the arm never
-    moves. Compiling first (pure: nothing moves) makes that warm-up take milliseconds."""
-    from armctl.control.loop import make_clearance, make_solver
-
-    arm, q = config.arm, np.asarray(config.home(), dtype=float)
-    solve = make_solver(arm, config.obstacles, config.control.solver_settings())
-    tip = forward(arm, q).tips[-1]
-    solve(q, (Target(arm.n - 1, (float(tip[0]) - 0.01, float(tip[1]))),))
-    clearance = make_clearance(arm, config.obstacles)
-    if clearance is not None:
-        clearance(q)
 
 
 def _xy(p: Any) -> list[float]:
