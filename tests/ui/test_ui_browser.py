@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -17,6 +18,9 @@ from armctl.kinematics.fk import forward
 from .conftest import torque_off_config
 
 DOCS = Path(__file__).resolve().parents[2] / "docs"
+# The README's picture is this test's screenshot; it is written into docs/ only when asked
+# (ARMCTL_UPDATE_SCREENSHOT=1), so a plain test run leaves the work tree clean.
+UPDATE_SCREENSHOT = os.environ.get("ARMCTL_UPDATE_SCREENSHOT") == "1"
 
 
 def _open(browser: Any, r: Any, *, width: int = 1200, height: int = 720) -> Any:
@@ -76,7 +80,8 @@ def test_dragging_the_target_moves_the_commanded_tip_there(browser: Any, ui_fact
     page.close()
 
 
-def test_a_locked_joint_stays_while_another_is_dragged(browser: Any, ui_factory) -> None:
+def test_a_locked_joint_stays_while_another_is_dragged(browser: Any, ui_factory,
+                                                       tmp_path: Path) -> None:
     r = ui_factory()
     page = _open(browser, r)
     _drag(page, tuple(_tip(r)), (0.17, -0.08))  # bend it first
@@ -99,9 +104,9 @@ def test_a_locked_joint_stays_while_another_is_dragged(browser: Any, ui_factory)
     assert np.linalg.norm(_tip(r, 1) - elbow) < 1e-3
     assert np.linalg.norm(_tip(r) - goal) < 2e-3  # the last pixel's point, not exactly goal
     time.sleep(0.2)
-    DOCS.mkdir(exist_ok=True)
-    page.screenshot(path=str(DOCS / "ui.png"))  # the README's picture: a lock, a drag
-    assert (DOCS / "ui.png").stat().st_size > 10_000
+    shot = DOCS / "ui.png" if UPDATE_SCREENSHOT else tmp_path / "ui.png"
+    page.screenshot(path=str(shot))  # the README's picture: a lock, a drag
+    assert shot.stat().st_size > 10_000
     page.close()
 
 
