@@ -25,7 +25,10 @@ def test_joint_arm_over_a_real_serial_device_on_protocol_1(config_factory, model
         arm={"links": [{"name": n, "length": 0.1, "limits": [-2.0, 2.0]}
                        for n in ("upper", "fore", "hand")]},
         servos=[{"id": i, "model": model} for i in (1, 2, 3)],
-        bus={"port": "sim", "protocol": 1.0, "latency_timer_ms": 1.0, "timeout_ms": 20.0})
+        bus={"port": "sim", "protocol": 1.0, "latency_timer_ms": 1.0,
+             # answered by a thread of this process: on a loaded machine the scheduler, not
+             # a USB adapter, sets how late a status is (test_hal_pty.PTY_TIMEOUT_MS)
+             "timeout_ms": 500.0})
     chain = SimChain.from_servos([(i, model) for i in (1, 2, 3)], clock=WallClock(), protocol=1.0)
     server = PtyServer(chain)
     thread = threading.Thread(target=server.serve_forever, kwargs={"poll_s": 0.005}, daemon=True)

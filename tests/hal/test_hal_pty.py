@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import threading
 from collections.abc import Iterator
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -33,8 +34,17 @@ def served() -> Iterator[tuple[PtyServer, SimChain]]:
     thread.join(timeout=5)
 
 
+# The pty is answered by a Python thread of this very process: on a loaded machine its answer
+# waits for the scheduler and the GIL, tens to hundreds of ms, not for a USB adapter's latency
+# timer. With the default arm's 1 ms timing (a 4 ms status timeout) a ping was lost 4 times in
+# a row and connecting failed under load; the slack below covers the scheduler, and what the
+# tests check (bytes on a real serial device, a CommError when it goes away) does not depend on it.
+PTY_TIMEOUT_MS = 500.0
+
+
 def open_arm(server: PtyServer) -> JointArm:
     config = default_config()
+    config = replace(config, bus=replace(config.bus, timeout_ms=PTY_TIMEOUT_MS))
     return connect(config, port=server.path, calibration=nominal_for(config))
 
 
