@@ -79,9 +79,11 @@ class Hub:
     """What the two threads share. Commands go one way (queue), snapshots the other (a string
     replaced whole), the client table under a lock."""
 
-    def __init__(self, description: dict[str, Any], token: str | None) -> None:
+    def __init__(self, description: dict[str, Any], token: str | None,
+                 lost_s: float = LOST_S) -> None:
         self.description = description
         self.token = token
+        self.lost_s = lost_s  # a tab silent this long is a lost operator
         self.commands: queue.SimpleQueue[tuple[int, dict[str, Any], float]] = queue.SimpleQueue()
         self.snapshot = "{}"
         self.seq = 0
@@ -372,9 +374,9 @@ async def _send_snapshots(ws: web.WebSocketResponse, hub: Hub, client: Client) -
     next_ping = 0.0
     while not ws.closed:
         now = loop.time()
-        if now - client.heard > LOST_S:
+        if now - client.heard > hub.lost_s:
             await asyncio.sleep(0.01)  # let frames that arrived while this loop was late in
-            if loop.time() - client.heard > LOST_S + 0.01:
+            if loop.time() - client.heard > hub.lost_s + 0.01:
                 client.lost = True
                 await ws.close(code=WSCloseCode.POLICY_VIOLATION, message=b"no answer to pings")
                 return
@@ -457,16 +459,17 @@ def new_token(host: str) -> str | None:
 def run_ui(config: Any, port: str | None = None, *, host: str = "127.0.0.1",
            http_port: int = 8477, log_path: Any = None,
            on_ready: Callable[[Server, Hub, Any, Any], None] | None = None,
-           linger_s: float = 0.3) -> str:
+           linger_s: float = 0.3, lost_s: float = LOST_S) -> str:
     """Serve the page and drive the arm until Stop (or a lost operator, Ctrl-C, SIGTERM);
-    returns why it stopped. The arm ends in ``control.on_exit`` state whatever happens."""
+    returns why it stopped. The arm ends in ``control.on_exit`` state whatever happens.
+    `lost_s`: how long the controlling tab may go silent before it counts as lost."""
     from armctl.errors import ArmctlError
     from armctl.ui.session import arm_description, live_session
     from armctl.ui.teach import TeachScene
 
     check_host(host)
     settings = config.control.solver_settings()
-    hub = Hub(arm_description(config, settings.margin), new_token(host))
+    hub = Hub(arm_description(config, settings.margin), new_token(host), lost_s)
     server = Server(hub, host, http_port)
     server.start()
     reason = "interrupted"
@@ -518,7 +521,7 @@ class Background:
 
 
 def start_background(config: Any, host: str = "127.0.0.1", port: str | None = None,
-                     timeout_s: float = 120.0) -> Background:
+                     timeout_s: float = 120.0, lost_s: float = LOST_S) -> Background:
     """Start `run_ui` on a free TCP port in a thread (the session's SIGTERM hook is a no-op
     off the main thread) and return once the page can be opened."""
     ready = threading.Event()
@@ -532,7 +535,7 @@ def start_background(config: Any, host: str = "127.0.0.1", port: str | None = No
     def run() -> None:
         try:
             result.append(run_ui(config, port, host=host, http_port=0, on_ready=on_ready,
-                                 linger_s=0.05))
+                                 linger_s=0.05, lost_s=lost_s))
         except BaseException as exc:  # handed to the caller
             result.append(exc)
             ready.set()

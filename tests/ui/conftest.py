@@ -20,12 +20,21 @@ def start_ui(config: ArmConfig | None = None, host: str = "127.0.0.1") -> Backgr
     return start_background(config if config is not None else default_config(), host)
 
 
+# The browser tests drive the arm through a headless chromium, which on a loaded 2-core box
+# was seen to leave the server's pings unanswered for more than LOST_S (0.4 s): the run then
+# stopped as if the operator were lost, and the drag under test never arrived. What these tests
+# check is the page, not the lost-operator stop (test_ui_server checks that at the real LOST_S
+# with a client that stops answering), so their tabs may be silent this long.
+BROWSER_LOST_S = 30.0
+
+
 @pytest.fixture
 def ui_factory() -> Iterator[Callable[..., Background]]:
     started: list[Background] = []
 
     def make(config: ArmConfig | None = None, host: str = "127.0.0.1") -> Background:
-        r = start_ui(config, host)
+        r = start_background(config if config is not None else default_config(), host,
+                             lost_s=BROWSER_LOST_S)
         started.append(r)
         return r
 

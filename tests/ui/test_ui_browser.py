@@ -87,7 +87,8 @@ def test_a_locked_joint_stays_while_another_is_dragged(browser: Any, ui_factory,
     _drag(page, tuple(_tip(r)), (0.17, -0.08))  # bend it first
     # (the drag has reached the controller only once the target is there: settled before that
     # would be settled on the old target)
-    assert _wait(lambda: math.dist(r.live.teleop.state.target, (0.17, -0.08)) < 2e-3)
+    assert _wait(lambda: math.dist(r.live.teleop.state.target, (0.17, -0.08)) < 2e-3), (
+        r.hub.stop_reason, r.hub.roles(), r.live.teleop.state, r.result)
     assert _wait(lambda: r.live.c.settled(1e-3)), (r.live.c.last, r.live.teleop.state)
     elbow = _tip(r, 1).copy()
     page.mouse.click(*_screen(page, *elbow))  # a click on joint 2 (the elbow) locks it
