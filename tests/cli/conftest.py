@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
+CONFIG = ROOT / "config" / "xl430_3link.yaml"
 CLI = "import sys; from armctl.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
@@ -25,6 +26,22 @@ def armctl(*argv: str) -> subprocess.Popen:
 def run_armctl():
     """`armctl` (the function above), for test modules (conftest is not importable)."""
     return armctl
+
+
+@pytest.fixture
+def pty_config(tmp_path: Path) -> Path:
+    """The example config (config/xl430_3link.yaml) for a served pty: its calibration by absolute
+    path, and 500 ms of slack on each status (`bus.timeout_ms`). `armctl sim serve` is a Python
+    process on the same box: loaded by a parallel test run it answers when the scheduler lets it,
+    later than any servo would, and the example's 34 ms status timeout lost a read 4 times in a
+    row (the move ended in a CommError). What these tests check does not depend on the slack."""
+    text = CONFIG.read_text()
+    assert "timeout_ms: 2.0" in text and "../calib/xl430_3link.yaml" in text
+    text = text.replace("timeout_ms: 2.0", "timeout_ms: 500.0").replace(
+        "../calib/xl430_3link.yaml", str(ROOT / "calib" / "xl430_3link.yaml"))
+    path = tmp_path / "xl430_3link.yaml"
+    path.write_text(text)
+    return path
 
 
 @pytest.fixture

@@ -50,24 +50,13 @@ def children_of(pid: int) -> list[int]:
     return out
 
 
-@pytest.fixture
-def config(tmp_path) -> Path:
-    """The example config with more slack on each status (timeout_ms): on a box loaded by a
-    parallel test run the pty server's thread can answer later than a real servo would."""
-    text = CONFIG.read_text().replace("timeout_ms: 2.0", "timeout_ms: 100.0").replace(
-        "../calib/xl430_3link.yaml", str(ROOT / "calib" / "xl430_3link.yaml"))
-    path = tmp_path / "xl430_3link.yaml"
-    path.write_text(text)
-    return path
-
-
 @pytest.mark.skipif(not CONFIG.exists() or not Path("/proc").is_dir(),
                     reason="needs the example config and /proc")
-def test_after_kill_9_the_next_move_on_the_port_runs_at_once(served_port, config, tmp_path,
+def test_after_kill_9_the_next_move_on_the_port_runs_at_once(served_port, pty_config, tmp_path,
                                                             run_armctl):
     log = tmp_path / "killed.jsonl"
     # A target behind a post: the move plans, so the planner's worker is running.
-    mover = moving(run_armctl, config, served_port, ("0.05", "0.15"), log, 30)
+    mover = moving(run_armctl, pty_config, served_port, ("0.05", "0.15"), log, 30)
     workers = children_of(mover.pid)
     mover.send_signal(signal.SIGKILL)
     mover.communicate(timeout=10)
@@ -76,7 +65,7 @@ def test_after_kill_9_the_next_move_on_the_port_runs_at_once(served_port, config
         time.sleep(0.05)
     assert not [w for w in workers if Path(f"/proc/{w}").exists()]  # nothing left behind
     assert all("cycle" in r or "event" in r for r in read_log(log))  # no torn line either
-    again = run_armctl("move", "0.15", "0.0", "--config", str(config), "--port", served_port)
+    again = run_armctl("move", "0.15", "0.0", "--config", str(pty_config), "--port", served_port)
     out, err = again.communicate(timeout=120)
     assert again.returncode == 0, out + err
     assert "in use" not in err
@@ -85,10 +74,10 @@ def test_after_kill_9_the_next_move_on_the_port_runs_at_once(served_port, config
 @pytest.mark.skipif(not CONFIG.exists(), reason="needs the example config")
 @pytest.mark.parametrize(("on_exit", "done"), [("hold", "holding"), ("torque_off", "torque off")])
 def test_sighup_during_a_move_applies_on_exit_and_writes_the_stop_record(
-        served_port, config, tmp_path, run_armctl, on_exit, done):
-    config.write_text(config.read_text().replace("on_exit: hold", f"on_exit: {on_exit}"))
+        served_port, pty_config, tmp_path, run_armctl, on_exit, done):
+    pty_config.write_text(pty_config.read_text().replace("on_exit: hold", f"on_exit: {on_exit}"))
     log = tmp_path / "hup.jsonl"
-    mover = moving(run_armctl, config, served_port, ("-0.1", "0.15"), log, 20)
+    mover = moving(run_armctl, pty_config, served_port, ("-0.1", "0.15"), log, 20)
     sent = time.monotonic()
     mover.send_signal(signal.SIGHUP)
     out, err = mover.communicate(timeout=10)
@@ -101,13 +90,13 @@ def test_sighup_during_a_move_applies_on_exit_and_writes_the_stop_record(
 
 
 @pytest.mark.skipif(not CONFIG.exists(), reason="needs the example config")
-def test_scan_and_calibrate_during_a_move_are_refused_and_the_move_completes(served_port, config,
-                                                                           tmp_path, run_armctl):
+def test_scan_and_calibrate_during_a_move_are_refused_and_the_move_completes(
+        served_port, pty_config, tmp_path, run_armctl):
     # A long move (around a post, about 8 s): the others start while it runs.
-    mover = moving(run_armctl, config, served_port, ("-0.1", "0.15"), tmp_path / "move.jsonl",
+    mover = moving(run_armctl, pty_config, served_port, ("-0.1", "0.15"), tmp_path / "move.jsonl",
                    10)
     for argv in (("scan",), ("calibrate", "--out", str(tmp_path / "cal.yaml"))):
-        other = run_armctl(*argv, "--config", str(config), "--port", served_port)
+        other = run_armctl(*argv, "--config", str(pty_config), "--port", served_port)
         out, err = other.communicate(timeout=60)
         assert other.returncode == 1, out + err
         assert "in use by another armctl" in err and err.count("\n") == 1

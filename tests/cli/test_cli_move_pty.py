@@ -16,17 +16,17 @@ CONFIG = ROOT / "config" / "xl430_3link.yaml"
 
 @pytest.mark.skipif(not CONFIG.exists(), reason="needs the documented example config")
 def test_move_over_a_served_pty_and_a_second_instance_is_refused(tmp_path, served_port,
-                                                                 run_armctl):
+                                                                 pty_config, run_armctl):
     armctl, port = run_armctl, served_port
     log = tmp_path / "first.jsonl"
-    mover = armctl("move", "-0.1", "0.15", "--config", str(CONFIG), "--port", port,
+    mover = armctl("move", "-0.1", "0.15", "--config", str(pty_config), "--port", port,
                    "--log", str(log))
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and mover.poll() is None:
         if log.exists() and log.read_text().count("\n") >= 5:
             break
         time.sleep(0.05)
-    second = armctl("move", "0.1", "0.1", "--config", str(CONFIG), "--port", port)
+    second = armctl("move", "0.1", "0.1", "--config", str(pty_config), "--port", port)
     out2, err2 = second.communicate(timeout=60)
     out1, err1 = mover.communicate(timeout=90)
     assert second.returncode == 1, out2 + err2 + f"\nfirst: {mover.returncode} " + out1 + err1
