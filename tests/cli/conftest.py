@@ -28,6 +28,32 @@ def run_armctl():
     return armctl
 
 
+# Python's start and armctl's imports take seconds on a loaded box: a second command started
+# "while the first one moves" could start after the move was over. A primed one has done all
+# that and runs at once when it is told (`proc.communicate(input="\n")`).
+PRIMED = ("import sys; from armctl.cli import main; import armctl.control.session, "
+          "armctl.kinematics.targets, armctl.hal.discovery; print('primed', flush=True); "
+          "sys.stdin.readline(); sys.exit(main(sys.argv[1:]))")
+
+
+def primed(*argv: str) -> subprocess.Popen:
+    """`armctl ARGV...` as a child process, imported and waiting for a line on its stdin."""
+    proc = subprocess.Popen([sys.executable, "-c", PRIMED, *argv], cwd=ROOT, text=True,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    line = proc.stdout.readline() if proc.stdout else ""
+    if line != "primed\n":
+        proc.kill()
+        _, err = proc.communicate()
+        raise AssertionError(line + err)
+    return proc
+
+
+@pytest.fixture
+def primed_armctl():
+    """`primed` (above) for test modules."""
+    return primed
+
+
 @pytest.fixture
 def pty_config(tmp_path: Path) -> Path:
     """The example config (config/xl430_3link.yaml) for a served pty: its calibration by absolute

@@ -91,13 +91,15 @@ def test_sighup_during_a_move_applies_on_exit_and_writes_the_stop_record(
 
 @pytest.mark.skipif(not CONFIG.exists(), reason="needs the example config")
 def test_scan_and_calibrate_during_a_move_are_refused_and_the_move_completes(
-        served_port, pty_config, tmp_path, run_armctl):
+        served_port, pty_config, tmp_path, run_armctl, primed_armctl):
+    # imported before the move starts, so that each tries the port at once while it runs
+    others = [primed_armctl(*argv, "--config", str(pty_config), "--port", served_port)
+              for argv in (("scan",), ("calibrate", "--out", str(tmp_path / "cal.yaml")))]
     # A long move (around a post, about 8 s): the others start while it runs.
     mover = moving(run_armctl, pty_config, served_port, ("-0.1", "0.15"), tmp_path / "move.jsonl",
                    10)
-    for argv in (("scan",), ("calibrate", "--out", str(tmp_path / "cal.yaml"))):
-        other = run_armctl(*argv, "--config", str(pty_config), "--port", served_port)
-        out, err = other.communicate(timeout=60)
+    for other in others:
+        out, err = other.communicate(input="\n", timeout=60)
         assert other.returncode == 1, out + err
         assert "in use by another armctl" in err and err.count("\n") == 1
         assert mover.poll() is None  # still moving: it was refused, not simply after it

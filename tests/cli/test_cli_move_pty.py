@@ -16,9 +16,12 @@ CONFIG = ROOT / "config" / "xl430_3link.yaml"
 
 @pytest.mark.skipif(not CONFIG.exists(), reason="needs the documented example config")
 def test_move_over_a_served_pty_and_a_second_instance_is_refused(tmp_path, served_port,
-                                                                 pty_config, run_armctl):
+                                                                 pty_config, run_armctl,
+                                                                 primed_armctl):
     armctl, port = run_armctl, served_port
     log = tmp_path / "first.jsonl"
+    # imported before the first one moves: it tries the port at once when told
+    second = primed_armctl("move", "0.1", "0.1", "--config", str(pty_config), "--port", port)
     mover = armctl("move", "-0.1", "0.15", "--config", str(pty_config), "--port", port,
                    "--log", str(log))
     deadline = time.monotonic() + 60
@@ -26,8 +29,8 @@ def test_move_over_a_served_pty_and_a_second_instance_is_refused(tmp_path, serve
         if log.exists() and log.read_text().count("\n") >= 5:
             break
         time.sleep(0.05)
-    second = armctl("move", "0.1", "0.1", "--config", str(pty_config), "--port", port)
-    out2, err2 = second.communicate(timeout=60)
+    assert mover.poll() is None, mover.communicate()
+    out2, err2 = second.communicate(input="\n", timeout=60)
     out1, err1 = mover.communicate(timeout=90)
     assert second.returncode == 1, out2 + err2 + f"\nfirst: {mover.returncode} " + out1 + err1
     assert "in use by another armctl" in err2
