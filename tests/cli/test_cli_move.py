@@ -103,13 +103,15 @@ def test_sigterm_mid_move_ends_holding_with_one_line(tmp_path):
         if log.exists() and log.read_text().count("\n") >= 21:  # the start record, 20 cycles
             break
         time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()  # mid-move: the move takes ~9 s
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 1, err
-    assert "stopped by SIGTERM" in err and "Traceback" not in err
+    assert "stopped by SIGTERM" in err and "Traceback" not in err, out + err
     records = list(read_log(log))  # every line complete
     assert len([r for r in records if "cycle" in r]) >= 20
-    assert records[-1]["event"] == "stop" and "SIGTERM" in records[-1]["reason"]
+    assert records[-1]["event"] == "stop" and "SIGTERM" in records[-1]["reason"], (
+        records[-1], out + err)
 
 
 def test_second_instance_on_the_same_port_is_refused(capsys, tmp_path):

@@ -104,10 +104,11 @@ def test_ctrl_c_in_a_small_terminal_ends_holding_with_one_line(tmp_path):
             os.kill(pid, 9)
             os.waitpid(pid, 0)
         os.close(fd)
-    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 130
-    assert b"Traceback" not in bytes(seen)
+    screen = ANSI.sub(b"", bytes(seen))[-2000:]  # what the terminal showed, if this fails
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 130, (status, screen)
+    assert b"Traceback" not in bytes(seen), screen
     last = list(read_log(log))[-1]
-    assert last["event"] == "stop" and last["reason"] == "interrupted (SIGINT)"
+    assert last["event"] == "stop" and last["reason"] == "interrupted (SIGINT)", (last, screen)
 
 
 @pytest.mark.skipif(sys.platform == "win32", reason="needs a POSIX pty")
