@@ -50,3 +50,16 @@ def sim_serve() -> Callable[..., AbstractContextManager[Served]]:
     the first line (the device) is already read. At the end of the block it gets SIGTERM and
     must exit 0 (killed instead if the block failed)."""
     return _serve
+
+
+@pytest.fixture
+def patient_sdk(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The stock SDK's PortHandler waits up to 0.5 s for a status instead of 34 ms: it counts a
+    16 ms USB latency timer twice (`dynamixel_sdk.port_handler.LATENCY_TIMER`), while these
+    ptys are answered by a Python thread or process on the same box, which a loaded machine
+    lets answer tens to hundreds of ms late. A status that should come then comes; one that
+    should not (wrong baud rate, no such ID) is still a COMM_RX_TIMEOUT, 0.5 s later."""
+    import dynamixel_sdk.port_handler
+
+    monkeypatch.setattr(dynamixel_sdk.port_handler, "LATENCY_TIMER", 250)
+

@@ -38,7 +38,7 @@ def test_the_config_supplies_the_servos_and_their_baud_rate() -> None:
                                                4_000_000)
 
 
-def test_hot_and_starved_servos_from_the_command_line(sim_serve) -> None:
+def test_hot_and_starved_servos_from_the_command_line(sim_serve, patient_sdk) -> None:
     from dynamixel_sdk import PacketHandler, PortHandler
 
     from armctl.servo_models import protocol1_error_names

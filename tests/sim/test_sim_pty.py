@@ -11,7 +11,8 @@ from dynamixel_sdk import COMM_RX_TIMEOUT, COMM_SUCCESS, GroupSyncRead, PacketHa
 from armctl.sim import SimChain, SimClock, WallClock
 from armctl.sim.pty_server import PtyServer
 
-pytestmark = pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs a POSIX pty")
+pytestmark = [pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs a POSIX pty"),
+              pytest.mark.usefixtures("patient_sdk")]
 ph = PacketHandler(2.0)
 
 

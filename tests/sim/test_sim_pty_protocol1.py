@@ -16,7 +16,8 @@ from dynamixel_sdk import COMM_RX_TIMEOUT, COMM_SUCCESS, PacketHandler, PortHand
 from armctl.sim import SimChain, WallClock
 from armctl.sim.pty_server import PtyServer
 
-pytestmark = pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs a POSIX pty")
+pytestmark = [pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs a POSIX pty"),
+              pytest.mark.usefixtures("patient_sdk")]
 
 
 class TinyProtocol1Client:
@@ -50,16 +51,6 @@ class TinyProtocol1Client:
 
     def write(self, sid: int, address: int, value: int, length: int) -> int:
         return self.transact(sid, 0x03, bytes((address,)) + value.to_bytes(length, "little"))[0]
-
-
-def _retry(call, *args, tries: int = 3):
-    """A wall-clock pty on a loaded machine can miss the SDK's 34 ms timeout now and then;
-    an answer that should come is asked for up to ``tries`` times."""
-    for _ in range(tries - 1):
-        result = call(*args)
-        if result[-2] == COMM_SUCCESS:  # (..., comm result, error)
-            return result
-    return call(*args)
 
 
 @contextmanager
@@ -103,7 +94,7 @@ def test_the_sdk_hears_protocol1_servos_only_at_their_baud_rate() -> None:
         try:
             assert ph.ping(port, 1)[1] == COMM_RX_TIMEOUT
             assert port.setBaudRate(57600)
-            assert _retry(ph.ping, port, 1) == (29, COMM_SUCCESS, 0)
+            assert ph.ping(port, 1) == (29, COMM_SUCCESS, 0)
         finally:
             port.closePort()
 
@@ -118,7 +109,7 @@ def test_paced_bytes_take_their_wire_time(sim_serve) -> None:
         assert port.openPort() and port.setBaudRate(9600)
         try:
             samples = []
-            for _ in range(15):  # a loaded machine can miss the SDK's 82 ms timeout: skip those
+            for _ in range(15):  # a status the SDK missed: skip it
                 start = time.perf_counter()
                 data, result, _ = ph.readTxRx(port, 1, 0, 40)
                 if result == COMM_SUCCESS:
@@ -147,12 +138,12 @@ def test_cli_factory_fresh_servos_are_set_up_one_at_a_time(sim_serve) -> None:
                 proc.stdin.write(f"only {place}\n")
                 proc.stdin.flush()
                 assert proc.stderr.readline().strip() == f"plugged in: {place}"
-                assert _retry(ph.ping, port, 1) == (12, COMM_SUCCESS, 0)
-                assert _retry(ph.write1ByteTxRx, port, 1, 3, place + 10) == (COMM_SUCCESS, 0)
+                assert ph.ping(port, 1) == (12, COMM_SUCCESS, 0)
+                assert ph.write1ByteTxRx(port, 1, 3, place + 10) == (COMM_SUCCESS, 0)
             proc.stdin.write("all\n")
             proc.stdin.flush()
             assert proc.stderr.readline().strip() == "plugged in: 1, 2, 3"
-            assert [_retry(ph.ping, port, i)[:2] for i in (11, 12, 13)] \
+            assert [ph.ping(port, i)[:2] for i in (11, 12, 13)] \
                 == [(12, COMM_SUCCESS)] * 3
             assert ph.ping(port, 1)[1] == COMM_RX_TIMEOUT
         finally:
