@@ -2,3 +2,5 @@
 
 Nothing here does I/O or knows about servos (DESIGN.md, layers).
 """
+
+from armctl.kinematics import _cache_dir  # noqa: F401  (sets NUMBA_CACHE_DIR before numba loads)

@@ -3,7 +3,7 @@
 A dls solve for the last tip of a serial chain starts from an analytic seed per target
 (`ik.batch_kernel`, chunks shared out to threads): most reachable rows are exact at the seed,
 the rest are refined by the same dls loop as single solves. Other cases (another link, a tree,
-`transpose`) run the unseeded kernel (`kernel._solve_many`, a numba prange), each row the same
+`transpose`) run the unseeded kernel (`kernel.kernel_solve_many`, on threads), each row the same
 as `solve_free` gives for that target alone.
 """
 

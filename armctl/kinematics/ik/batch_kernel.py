@@ -7,7 +7,7 @@ links before it, grouped into two straight segments, put the wrist point there b
 closed form (law of cosines, Craig sec. 4.4; the elbow branch of the start first), every angle
 unwrapped next to the start and checked against the limits. When that pose is inside the
 limits it is exact (error ~1e-16, 0 iterations); otherwise it is clamped. Either way the same
-scalar dls loop as single solves (`kernel._iterate_chain`) then runs to tolerance or rest, so
+dls loop as single solves (`step.run`) then runs to tolerance or rest, so
 status means what it means for `solve`. A row left farther from its target than the geometry
 forces is solved again from the start as `solve_free` would (`kernel._solve_one`, with its swung
 retry), and the better answer kept: seeding never makes a row worse than the unseeded solve.
@@ -18,30 +18,21 @@ and the tests check that the compiled batch and that numpy reference agree row f
 
 from __future__ import annotations
 
-import itertools
 import math
-import threading
-from concurrent.futures import ThreadPoolExecutor
 
-import numba
 import numpy as np
 
-from armctl.kinematics.ik.kernel import (
-    _G_LENGTH,
-    _G_LOWER,
-    _G_UPPER,
-    _P_BASEX,
-    _P_BASEY,
-    _P_TOL,
-    _iterate_chain,
-    _solve_one,
-    _workspace_size,
-)
+from armctl.kinematics.ik import step
+from armctl.kinematics.ik.kernel import _solve_one
+from armctl.kinematics.ik.step import ArmArrays, run
+from armctl.kinematics.ik.threads import run_rows
+from armctl.kinematics.jit import njit
+from armctl.kinematics.numeric import forward
 
 _TWO_PI = 2.0 * math.pi
 
 
-@numba.njit(cache=True)
+@njit
 def _near(angle, current, lower, upper):
     """`angle` + 2πk nearest `current` inside [lower, upper], or NaN (as two_link._near).
 
@@ -68,10 +59,10 @@ def _split(n: int) -> tuple[int, int]:
     return m, (m + 1) // 2
 
 
-_split_jit = numba.njit(cache=True)(_split)
+_split_jit = njit(_split)
 
 
-def seed_chain(geo, bx, by, gx, gy, q0, q):
+def seed_chain(lengths, lower, upper, bx, by, gx, gy, q0, q):
     """Fill q (n >= 2) with the analytic seed for the last tip at (gx, gy), from start q0.
 
     Candidates in order: the last link's absolute angle φ along the base→target direction;
@@ -80,15 +71,15 @@ def seed_chain(geo, bx, by, gx, gy, q0, q):
     start's last link; for each the start's elbow sign first. The first whose
     wrist point lies in the two segments' annulus and whose angles all fit the limits is
     taken; if none, the first candidate, clamped. Returns True when the seed is exact."""
-    n = geo.shape[0]
+    n = lengths.shape[0]
     m, h = _split_jit(n)
     seg_a = 0.0
     for j in range(h):
-        seg_a += geo[j, _G_LENGTH]
+        seg_a += lengths[j]
     seg_b = 0.0
     for j in range(h, m):
-        seg_b += geo[j, _G_LENGTH]
-    last = geo[n - 1, _G_LENGTH] if m < n else 0.0
+        seg_b += lengths[j]
+    last = lengths[n - 1] if m < n else 0.0
     dx = gx - bx
     dy = gy - by
     current = 0.0
@@ -152,8 +143,8 @@ def seed_chain(geo, bx, by, gx, gy, q0, q):
                 raw = phi - t1 - t2
             else:
                 raw = 0.0
-            lo = geo[j, _G_LOWER]
-            hi = geo[j, _G_UPPER]
+            lo = lower[j]
+            hi = upper[j]
             a = _near(raw, q0[j], lo, hi)
             if math.isnan(a):
                 fits = False
@@ -165,45 +156,48 @@ def seed_chain(geo, bx, by, gx, gy, q0, q):
     return False
 
 
-_seed_chain = numba.njit(cache=True)(seed_chain)
+_seed_chain = njit(seed_chain)
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(nogil=True)
 def _solve_rows(geo, tgt_xy, prm, q0, q_out, status, error, iterations, lo, hi):
-    """Rows [lo, hi), each: seed, the scalar dls loop from the seed, and the unseeded solve from
-    q0[i] only when the seeded one is left farther away than the geometry forces. Scratch is
-    allocated once per call; rows write only their own outputs. Runs without the GIL.
-    (No fastmath: NaN marks "no angle fits" in `_near`, and limits may be infinite.)"""
-    n = geo.shape[0]
-    bx = prm[_P_BASEX]
-    by = prm[_P_BASEY]
-    tol = prm[_P_TOL]
+    """Rows [lo, hi), each: seed, `step.run` from the seed, and the unseeded solve from q0[i]
+    (`kernel._solve_one`) only when the seeded one is left farther away than the geometry
+    forces. Scratch is allocated once per call; rows write only their own outputs. Runs
+    without the GIL. (No fastmath: NaN marks "no angle fits" in `_near`, and limits may be
+    infinite.)"""
+    parents, lengths, lower, upper = geo
+    n = lengths.shape[0]
+    bx = prm[step.P_BASEX]
+    by = prm[step.P_BASEY]
+    tol = prm[step.P_TOL]
     reach = 0.0
     for j in range(n):
-        reach += geo[j, _G_LENGTH]
+        reach += lengths[j]
     if hi > lo:
-        no_path = np.empty((0, n))
-        ws = np.empty(_workspace_size(n, 2))
+        no_rec = np.empty((0, n))
+        ws = np.empty(step.work_size_jit(n, 2))
         seed = np.empty(n)
         start = np.empty(n)
         q_alt = np.empty(n)
-        tgt = np.zeros((1, 5))
-        tgt[0, 0] = n - 1
+        starts = np.empty((n, 2))
+        tips = np.empty((n, 2))
+        angles = np.empty(n)
+        tgt = np.zeros((1, step.T_COLS))
+        tgt[0, step.T_LINK] = n - 1
         for i in range(lo, hi):
             gx = tgt_xy[i, 0]
             gy = tgt_xy[i, 1]
+            tgt[0, step.T_X] = gx
+            tgt[0, step.T_Y] = gy
             for j in range(n):  # a copy, not a view: no reference count per row
                 start[j] = q0[i, j]
-            _seed_chain(geo, bx, by, gx, gy, start, seed)
-            # the seed's tip, in _iterate_chain's arithmetic: when it is within tolerance the
-            # loop would stop at its first test, so it is not entered
-            a = 0.0
-            x = bx
-            y = by
-            for j in range(n):
-                a = a + seed[j] if j > 0 else seed[j]
-                x = x + geo[j, _G_LENGTH] * math.cos(a)
-                y = y + geo[j, _G_LENGTH] * math.sin(a)
+            _seed_chain(lengths, lower, upper, bx, by, gx, gy, start, seed)
+            # the seed's tip, as `run` computes it: within tolerance, the loop would stop at
+            # its first test, so it is not entered
+            forward(parents, lengths, bx, by, seed, starts, tips, angles)
+            x = tips[n - 1, 0]
+            y = tips[n - 1, 1]
             w = math.sqrt((gx - x) * (gx - x) + (gy - y) * (gy - y))
             if w <= tol:
                 for j in range(n):
@@ -212,11 +206,9 @@ def _solve_rows(geo, tgt_xy, prm, q0, q_out, status, error, iterations, lo, hi):
                 error[i] = w
                 iterations[i] = 0
                 continue
-            s, w, k = _iterate_chain(geo, gx, gy, prm, seed, no_path, 0, q_out[i], ws)
+            s, w, k = run(parents, lengths, lower, upper, tgt, prm, seed, no_rec, 0, q_out[i], ws)
             if s != 0 and w > max(0.0, math.hypot(gx - bx, gy - by) - reach) + tol:
-                tgt[0, 1] = gx
-                tgt[0, 2] = gy
-                s2, w2, k2, _ = _solve_one(geo, tgt, prm, q0[i], no_path, q_alt, ws)
+                s2, w2, k2, _ = _solve_one(geo, tgt, prm, q0[i], no_rec, q_alt, ws)
                 if w2 < w:
                     s = s2
                     w = w2
@@ -228,57 +220,16 @@ def _solve_rows(geo, tgt_xy, prm, q0, q_out, status, error, iterations, lo, hi):
             iterations[i] = k
 
 
-_pool: ThreadPoolExecutor | None = None
-_pool_workers = 0
-_pool_lock = threading.Lock()
-
-
-def _workers(count: int) -> ThreadPoolExecutor:
-    global _pool, _pool_workers
-    with _pool_lock:
-        if _pool is None or _pool_workers != count:
-            if _pool is not None:
-                _pool.shutdown(wait=False)
-            _pool = ThreadPoolExecutor(count, thread_name_prefix="armctl-batch")
-            _pool_workers = count
-        return _pool
-
-
-def solve_many_seeded(geo: np.ndarray, xy: np.ndarray, prm: np.ndarray, q0: np.ndarray,
+def solve_many_seeded(geo: ArmArrays, xy: np.ndarray, prm: np.ndarray, q0: np.ndarray,
                       threads: int | None = None,
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(status codes, q, error, iterations) for the last tip at each row of xy, from q0 (N×n),
-    on `threads` threads (default `numba.get_num_threads()`, so NUMBA_NUM_THREADS and
-    `numba.set_num_threads` apply).
-
-    The rows are cut into chunks that the calling thread and the helper threads claim one at a
-    time, and a helper that has not started by the time every chunk is claimed is cancelled.
-    So the call never waits for a thread the OS has not scheduled yet: on a shared machine a
-    prange's closing barrier did, a whole time slice (4–8 ms) for ~1.5 ms of work."""
+    on `threads` threads (`threads.run_rows`)."""
     count, n = q0.shape
     q_out = np.empty((count, n))
     status = np.empty(count, dtype=np.int64)
     error = np.empty(count)
     iterations = np.empty(count, dtype=np.int64)
-    out = (q_out, status, error, iterations)
-    threads = numba.get_num_threads() if threads is None else max(1, threads)
-    size = max(256, -(-count // (8 * threads)))
-    chunks = -(-count // size)
-    if threads == 1 or chunks == 1:
-        _solve_rows(geo, xy, prm, q0, *out, 0, count)
-        return status, q_out, error, iterations
-    claims = itertools.count()  # next() on it is atomic under the GIL
-
-    def work() -> None:
-        for c in claims:
-            if c >= chunks:
-                return
-            _solve_rows(geo, xy, prm, q0, *out, c * size, min(count, (c + 1) * size))
-
-    pool = _workers(threads - 1)
-    helpers = [pool.submit(work) for _ in range(min(threads, chunks) - 1)]
-    work()
-    for h in helpers:
-        if not h.cancel():
-            h.result()
+    run_rows(lambda lo, hi: _solve_rows(geo, xy, prm, q0, q_out, status, error, iterations,
+                                        lo, hi), count, threads)
     return status, q_out, error, iterations

@@ -33,6 +33,7 @@ import numpy as np
 
 from armctl.kinematics.fk import Pose, forward
 from armctl.kinematics.ik.methods import method_step, priority_step
+from armctl.kinematics.ik.step import MAX_TRIES, MIN_DAMPING
 from armctl.kinematics.model import Arm
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import (
@@ -45,8 +46,6 @@ from armctl.kinematics.targets import (
     task_jacobian,
 )
 
-MIN_DAMPING = 1e-6  # the floor λ adapts down to (m); below it JJᵀ + λ²I is numerically singular
-MAX_TRIES = 12  # step retries per iteration before the arm counts as unable to descend
 
 
 class StepContext(NamedTuple):

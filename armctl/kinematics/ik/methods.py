@@ -1,9 +1,9 @@
 """The four Jacobian IK steps of Buss 2004 and Buss & Kim 2005, in plain numpy.
 
 Each takes the task Jacobian J (m×n; columns of joints that must not move already zeroed) and the
-clamped task error e (m) and returns a joint step Δθ (n). They are the readable reference; the
-compiled kernel in `armctl.kinematics.ik.kernel` mirrors `dls` and `transpose` and is tested
-against these. `priority_step` runs any of them as the secondary task below held tips.
+clamped task error e (m) and returns a joint step Δθ (n). They are the readable reference (the
+tests' oracle); the compiled step `armctl.kinematics.ik.step` has `dls` and `transpose` and is
+tested against these. `priority_step` runs any of them as the secondary task below held tips.
 """
 
 from __future__ import annotations
@@ -12,16 +12,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from armctl.kinematics.ik.step import HOLD_RANK, NULL_NOISE
 from armctl.kinematics.settings import SolverSettings
 
 _SINGULAR = 1e-9  # singular values below this (times σ_max) count as zero
-# eigenvalues of J_h J_hᵀ below this (times the largest) count as zero: σ ratio 1e-6, well above
-# the ~1e-16 rounding of a Gram matrix (a held tip with one moving joint has rank 1, not 2)
-HOLD_RANK = 1e-12
-# entries of J_s N below this (times max |J_s|) are the projector's rounding, not motion: when
-# the holds leave the secondary no freedom, J_s N must be exactly zero, or transpose's α and
-# pinv's relative cut-off would blow that noise up into a full step
-NULL_NOISE = 1e-12
 
 
 def transpose_step(jac: np.ndarray, e: np.ndarray, alpha: float | None = None) -> np.ndarray:
@@ -125,10 +119,10 @@ def priority_step(method: str, jac_h: np.ndarray, e_h: np.ndarray, jac_s: np.nda
     order it cannot move a held tip; `groups_s` are the secondary's row groups (for sdls)."""
     pinv = hold_pinv(jac_h)
     dq_h = pinv @ e_h
-    null = np.eye(jac_h.shape[1]) - pinv @ jac_h
     if jac_s.shape[0] == 0:
         return dq_h
-    jac_t = jac_s @ null
+    # N = I − J_h⁺J_h is never formed (n×n): J_s N = J_s − (J_s J_h⁺) J_h, N v = v − J_h⁺(J_h v)
+    jac_t = jac_s - (jac_s @ pinv) @ jac_h
     jac_t[np.abs(jac_t) <= NULL_NOISE * float(np.max(np.abs(jac_s)))] = 0.0
     dq_s = method_step(method, jac_t, e_s - jac_s @ dq_h, settings, damping, groups_s)
-    return dq_h + null @ dq_s
+    return dq_h + (dq_s - pinv @ (jac_h @ dq_s))

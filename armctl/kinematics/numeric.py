@@ -1,0 +1,246 @@
+"""The compiled primitives every kinematics kernel is built from, and the only compiled FK.
+
+FK of every link, Jacobian rows of a point or an absolute angle, the Cholesky solve of a small
+symmetric positive definite system, the angle wrap, and the capsule distances of clearance. The
+IK iteration (`ik.step`), the batch (`ik.batch_kernel`), clearance and the constraint filter all
+call these; nothing else in the package re-derives them.
+
+Links are a tree stored parents first (`model.Arm`); "joint j moves link i" is found by walking
+i's parent chain (`parents[i]`, -1 at the base), so a Jacobian row costs O(depth), never an n×n
+ancestor matrix. numba compiles each function once per argument types and caches it on disk
+(`armctl.kinematics.jit` picks the cache directory).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from armctl.kinematics.jit import njit
+
+TWO_PI = 2.0 * math.pi
+
+
+@njit
+def wrap(a: float) -> float:
+    """An angle difference brought into [-π, π), so an orientation error turns the short way."""
+    return (a + math.pi) % TWO_PI - math.pi
+
+
+@njit
+def forward(parents, lengths, bx, by, q, starts, tips, angles):
+    """One pass, parents first: θ_i = θ_parent + q_i, start_i = tip_parent (the base for a
+    root), tip_i = start_i + L_i·(cos θ_i, sin θ_i)."""
+    for i in range(q.shape[0]):
+        p = parents[i]
+        if p < 0:
+            a = q[i]
+            sx = bx
+            sy = by
+        else:
+            a = angles[p] + q[i]
+            sx = tips[p, 0]
+            sy = tips[p, 1]
+        angles[i] = a
+        starts[i, 0] = sx
+        starts[i, 1] = sy
+        tips[i, 0] = sx + lengths[i] * math.cos(a)
+        tips[i, 1] = sy + lengths[i] * math.sin(a)
+
+
+@njit
+def point_rows(parents, starts, link, px, py, jac, r):
+    """Rows r, r+1 of jac: ∂p/∂θ_j = ẑ × (p − p_j) for a point p on `link` and every joint j
+    on its chain (Buss 2004, eq. 2, planar case), zero for the other joints."""
+    for j in range(jac.shape[1]):
+        jac[r, j] = 0.0
+        jac[r + 1, j] = 0.0
+    j = link
+    while j >= 0:
+        jac[r, j] = -(py - starts[j, 1])
+        jac[r + 1, j] = px - starts[j, 0]
+        j = parents[j]
+
+
+@njit
+def angle_row(parents, link, jac, r):
+    """Row r of jac: ∂θ_link/∂q_j, 1 for every joint on the link's chain, else 0."""
+    for j in range(jac.shape[1]):
+        jac[r, j] = 0.0
+    j = link
+    while j >= 0:
+        jac[r, j] = 1.0
+        j = parents[j]
+
+
+@njit
+def chain_length(parents, lengths, link):
+    """The link's chain fully stretched: the sum of its own and its ancestors' lengths."""
+    total = 0.0
+    j = link
+    while j >= 0:
+        total += lengths[j]
+        j = parents[j]
+    return total
+
+
+@njit
+def root_of(parents, link):
+    while parents[link] >= 0:
+        link = parents[link]
+    return link
+
+
+@njit
+def cholesky_solve(a, b, m):
+    """Solve a x = b in place (x in b) for the leading m×m block of a symmetric positive
+    definite a (JJᵀ + λ²I), by Cholesky; a's lower triangle is overwritten. numba's np.linalg
+    needs SciPy's LAPACK, which armctl does not depend on, and m is 2 or 3 per target here."""
+    for i in range(m):
+        for j in range(i + 1):
+            s = a[i, j]
+            for p in range(j):
+                s -= a[i, p] * a[j, p]
+            if i == j:
+                a[i, i] = math.sqrt(max(s, 1e-300))
+            else:
+                a[i, j] = s / a[j, j]
+    for i in range(m):  # L y = b
+        s = b[i]
+        for p in range(i):
+            s -= a[i, p] * b[p]
+        b[i] = s / a[i, i]
+    for i in range(m - 1, -1, -1):  # Lᵀ x = y
+        s = b[i]
+        for p in range(i + 1, m):
+            s -= a[p, i] * b[p]
+        b[i] = s / a[i, i]
+
+
+# ---------------------------------------------------------------------------------------------
+# capsules (clearance): a link is the segment start -> tip swept by a disc of its radius
+
+
+@njit
+def closest_on_segment(ax, ay, bx, by, px, py):
+    """The point of segment a-b closest to p."""
+    dx = bx - ax
+    dy = by - ay
+    ll = dx * dx + dy * dy
+    t = 0.0
+    if ll > 0.0:
+        t = min(1.0, max(0.0, ((px - ax) * dx + (py - ay) * dy) / ll))
+    return ax + t * dx, ay + t * dy
+
+
+@njit
+def segment_segment(a0x, a0y, a1x, a1y, b0x, b0y, b1x, b1y):
+    """Closest points (on a, on b) of two segments in the plane and their distance: 0 where
+    they cross, else the minimum is at an endpoint of one of them."""
+    rx = a1x - a0x
+    ry = a1y - a0y
+    sx = b1x - b0x
+    sy = b1y - b0y
+    den = rx * sy - ry * sx
+    if den != 0.0:
+        t = ((b0x - a0x) * sy - (b0y - a0y) * sx) / den
+        u = ((b0x - a0x) * ry - (b0y - a0y) * rx) / den
+        if 0.0 <= t <= 1.0 and 0.0 <= u <= 1.0:
+            px = a0x + t * rx
+            py = a0y + t * ry
+            return px, py, px, py, 0.0
+    best = np.inf
+    pax = pay = pbx = pby = 0.0
+    for end in range(4):
+        if end < 2:  # an end of a against segment b
+            ex = a0x if end == 0 else a1x
+            ey = a0y if end == 0 else a1y
+            cx, cy = closest_on_segment(b0x, b0y, b1x, b1y, ex, ey)
+            d = (ex - cx) ** 2 + (ey - cy) ** 2
+            if d < best:
+                best, pax, pay, pbx, pby = d, ex, ey, cx, cy
+        else:  # an end of b against segment a
+            ex = b0x if end == 2 else b1x
+            ey = b0y if end == 2 else b1y
+            cx, cy = closest_on_segment(a0x, a0y, a1x, a1y, ex, ey)
+            d = (ex - cx) ** 2 + (ey - cy) ** 2
+            if d < best:
+                best, pax, pay, pbx, pby = d, cx, cy, ex, ey
+    return pax, pay, pbx, pby, math.sqrt(best)
+
+
+CIRCLE, HALF_PLANE, SEGMENT = 0, 1, 2
+
+
+@njit
+def pair_gap(k, starts, tips, radii, kinds, shapes, pair_link, pair_other, pair_obstacle,
+             pair_end):
+    """Pair k of a packed scene (`clearance.Geometry`): (gap, closest point on the link, unit
+    normal pointing away from the other shape); the gap is negative when the shapes overlap."""
+    i = pair_link[k]
+    a0x = starts[i, 0]
+    a0y = starts[i, 1]
+    a1x = tips[i, 0]
+    a1y = tips[i, 1]
+    j = pair_other[k]
+    if j >= 0:
+        pax, pay, pbx, pby, d = segment_segment(a0x, a0y, a1x, a1y, starts[j, 0], starts[j, 1],
+                                                tips[j, 0], tips[j, 1])
+        gap = d - radii[i] - radii[j]
+    else:
+        o = pair_obstacle[k]
+        kind = kinds[o]
+        if kind == CIRCLE:
+            cx = shapes[o, 0]
+            cy = shapes[o, 1]
+            pax, pay = closest_on_segment(a0x, a0y, a1x, a1y, cx, cy)
+            pbx = cx
+            pby = cy
+            d = math.sqrt((pax - cx) ** 2 + (pay - cy) ** 2)
+            gap = d - shapes[o, 2] - radii[i]
+        elif kind == HALF_PLANE:
+            nx = shapes[o, 2]
+            ny = shapes[o, 3]
+            pax = a0x if pair_end[k] == 0 else a1x
+            pay = a0y if pair_end[k] == 0 else a1y
+            h = (pax - shapes[o, 0]) * nx + (pay - shapes[o, 1]) * ny
+            return h - radii[i], pax, pay, nx, ny
+        else:
+            pax, pay, pbx, pby, d = segment_segment(a0x, a0y, a1x, a1y, shapes[o, 0],
+                                                    shapes[o, 1], shapes[o, 2], shapes[o, 3])
+            gap = d - shapes[o, 4] - radii[i]
+    if d > 1e-12:
+        nx = (pax - pbx) / d
+        ny = (pay - pby) / d
+    else:  # touching centre lines: push off perpendicular to the link
+        lx = a1x - a0x
+        ly = a1y - a0y
+        ll = math.sqrt(lx * lx + ly * ly)
+        nx = -ly / ll
+        ny = lx / ll
+    return gap, pax, pay, nx, ny
+
+
+@njit
+def gradient_row(row, parents, link, starts, px, py, nx, ny, sign):
+    """Add sign · ∂d/∂q to row for a gap d whose closest point p on `link` moves along the
+    normal n: ∂d/∂q_j = n · (ẑ × (p − p_j)) for every joint j on the link's chain
+    (Maciejewski & Klein 1985, the obstacle Jacobian of the critical point)."""
+    j = link
+    while j >= 0:
+        row[j] += sign * (-nx * (py - starts[j, 1]) + ny * (px - starts[j, 0]))
+        j = parents[j]
+
+
+@njit
+def pair_gradient(k, gap, px, py, nx, ny, parents, starts, radii, pair_link, pair_other, row):
+    """row = ∂(gap of pair k)/∂q; for a self pair the other link's closest point p − d·n
+    moves the gap the other way."""
+    for c in range(row.shape[0]):
+        row[c] = 0.0
+    gradient_row(row, parents, pair_link[k], starts, px, py, nx, ny, 1.0)
+    j = pair_other[k]
+    if j >= 0:
+        d = gap + radii[pair_link[k]] + radii[j]
+        gradient_row(row, parents, j, starts, px - d * nx, py - d * ny, nx, ny, -1.0)
