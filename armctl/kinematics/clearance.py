@@ -22,12 +22,24 @@ from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from armctl.kinematics.jit import njit
 from armctl.kinematics.model import BASE, Arm
+from armctl.kinematics.numeric import (
+    CIRCLE,
+    HALF_PLANE,
+    SEGMENT,
+    closest_on_segment,
+    pair_gap,
+    pair_gradient,
+    pose,
+)
 from armctl.kinematics.obstacles import Circle, HalfPlane, Obstacle, Segment, moved
 
-CIRCLE, HALF_PLANE, SEGMENT = 0, 1, 2
+__all__ = ["CIRCLE", "HALF_PLANE", "SEGMENT", "Geometry", "PairDistances", "clearance_at",
+           "closest_on_segment", "geometry", "min_clearance", "pair_distances",
+           "pair_distances_and_gradients", "path_clearance", "point_clearance",
+           "segment_clearance"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,176 +144,48 @@ def geometry(arm: Arm, obstacles: tuple[Obstacle, ...], self_collision: bool = T
                     as_int(obst), as_int(end), _reach_from(arm))
 
 
+_closest_on_segment = closest_on_segment  # the name callers used before numeric.py
+
+
 # ---------------------------------------------------------------------------------------------
-# kernels
+# kernels (on the primitives of `numeric`: its FK, pair gaps and gradient rows)
 
 
-@njit(cache=True, fastmath=False)
-def _fk(parents, lengths, base, q, starts, tips):
-    n = len(q)
-    angles = np.empty(n)
-    for i in range(n):
-        p = parents[i]
-        if p < 0:
-            angles[i] = q[i]
-            starts[i, 0] = base[0]
-            starts[i, 1] = base[1]
-        else:
-            angles[i] = angles[p] + q[i]
-            starts[i, 0] = tips[p, 0]
-            starts[i, 1] = tips[p, 1]
-        tips[i, 0] = starts[i, 0] + lengths[i] * math.cos(angles[i])
-        tips[i, 1] = starts[i, 1] + lengths[i] * math.sin(angles[i])
-
-
-@njit(cache=True, inline="always")
-def _norm(x, y):
-    return math.sqrt(x * x + y * y)
-
-
-@njit(cache=True, inline="always")
-def _closest_on_segment(ax, ay, bx, by, px, py):
-    """The point of segment a-b closest to p."""
-    dx, dy = bx - ax, by - ay
-    ll = dx * dx + dy * dy
-    t = 0.0
-    if ll > 0.0:
-        t = ((px - ax) * dx + (py - ay) * dy) / ll
-        t = min(1.0, max(0.0, t))
-    return ax + t * dx, ay + t * dy
-
-
-@njit(cache=True, inline="always")
-def _segment_segment(a0x, a0y, a1x, a1y, b0x, b0y, b1x, b1y):
-    """Closest points (on a, on b) of two segments in the plane and their distance."""
-    # crossing segments: distance 0 at the intersection
-    rx, ry = a1x - a0x, a1y - a0y
-    sx, sy = b1x - b0x, b1y - b0y
-    den = rx * sy - ry * sx
-    if den != 0.0:
-        t = ((b0x - a0x) * sy - (b0y - a0y) * sx) / den
-        u = ((b0x - a0x) * ry - (b0y - a0y) * rx) / den
-        if 0.0 <= t <= 1.0 and 0.0 <= u <= 1.0:
-            px, py = a0x + t * rx, a0y + t * ry
-            return px, py, px, py, 0.0
-    best = np.inf
-    pax = pay = pbx = pby = 0.0
-    # otherwise the minimum is at an endpoint of one of them
-    cx, cy = _closest_on_segment(b0x, b0y, b1x, b1y, a0x, a0y)
-    d = (a0x - cx) ** 2 + (a0y - cy) ** 2
-    if d < best:
-        best, pax, pay, pbx, pby = d, a0x, a0y, cx, cy
-    cx, cy = _closest_on_segment(b0x, b0y, b1x, b1y, a1x, a1y)
-    d = (a1x - cx) ** 2 + (a1y - cy) ** 2
-    if d < best:
-        best, pax, pay, pbx, pby = d, a1x, a1y, cx, cy
-    cx, cy = _closest_on_segment(a0x, a0y, a1x, a1y, b0x, b0y)
-    d = (b0x - cx) ** 2 + (b0y - cy) ** 2
-    if d < best:
-        best, pax, pay, pbx, pby = d, cx, cy, b0x, b0y
-    cx, cy = _closest_on_segment(a0x, a0y, a1x, a1y, b1x, b1y)
-    d = (b1x - cx) ** 2 + (b1y - cy) ** 2
-    if d < best:
-        best, pax, pay, pbx, pby = d, cx, cy, b1x, b1y
-    return pax, pay, pbx, pby, math.sqrt(best)
-
-
-@njit(cache=True, inline="always")
-def _pair(k, starts, tips, radii, kinds, shapes, pair_link, pair_other, pair_obstacle, pair_end):
-    """Pair k: (distance, point on link, unit normal away from the other shape, point on other)."""
-    i = pair_link[k]
-    a0x, a0y, a1x, a1y = starts[i, 0], starts[i, 1], tips[i, 0], tips[i, 1]
-    j = pair_other[k]
-    if j >= 0:
-        pax, pay, pbx, pby, d = _segment_segment(a0x, a0y, a1x, a1y, starts[j, 0], starts[j, 1],
-                                                 tips[j, 0], tips[j, 1])
-        gap = d - radii[i] - radii[j]
-    else:
-        o = pair_obstacle[k]
-        kind = kinds[o]
-        if kind == 0:
-            cx, cy, r = shapes[o, 0], shapes[o, 1], shapes[o, 2]
-            pax, pay = _closest_on_segment(a0x, a0y, a1x, a1y, cx, cy)
-            pbx, pby = cx, cy
-            d = _norm(pax - cx, pay - cy)
-            gap = d - r - radii[i]
-        elif kind == 1:
-            px, py, nx, ny = shapes[o, 0], shapes[o, 1], shapes[o, 2], shapes[o, 3]
-            if pair_end[k] == 0:
-                pax, pay = a0x, a0y
-            else:
-                pax, pay = a1x, a1y
-            h = (pax - px) * nx + (pay - py) * ny
-            return h - radii[i], pax, pay, nx, ny
-        else:
-            pax, pay, pbx, pby, d = _segment_segment(a0x, a0y, a1x, a1y, shapes[o, 0],
-                                                     shapes[o, 1], shapes[o, 2], shapes[o, 3])
-            gap = d - shapes[o, 4] - radii[i]
-    if d > 1e-12:
-        nx, ny = (pax - pbx) / d, (pay - pby) / d
-    else:  # touching centre lines: push off perpendicular to the link
-        lx, ly = a1x - a0x, a1y - a0y
-        ll = _norm(lx, ly)
-        nx, ny = -ly / ll, lx / ll
-    return gap, pax, pay, nx, ny
-
-
-@njit(cache=True)
+@njit
 def _distances(parents, lengths, base, radii, q, kinds, shapes, pair_link, pair_other,
                pair_obstacle, pair_end, out):
-    n = len(q)
-    starts = np.empty((n, 2))
-    tips = np.empty((n, 2))
-    _fk(parents, lengths, base, q, starts, tips)
+    starts, tips = pose(parents, lengths, base, q)
     for k in range(len(pair_link)):
-        out[k] = _pair(k, starts, tips, radii, kinds, shapes, pair_link, pair_other,
-                       pair_obstacle, pair_end)[0]
+        out[k] = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link, pair_other,
+                          pair_obstacle, pair_end)[0]
 
 
-@njit(cache=True, inline="always")
-def _gradient_row(row, anc, i, starts, px, py, nx, ny, sign):
-    n = anc.shape[1]
-    for j in range(n):
-        if anc[i, j]:
-            row[j] += sign * (-nx * (py - starts[j, 1]) + ny * (px - starts[j, 0]))
-
-
-@njit(cache=True)
-def _distances_and_gradients(parents, lengths, base, radii, anc, q, kinds, shapes, pair_link,
+@njit
+def _distances_and_gradients(parents, lengths, base, radii, q, kinds, shapes, pair_link,
                              pair_other, pair_obstacle, pair_end, dist, point, normal, grad):
-    n = len(q)
-    starts = np.empty((n, 2))
-    tips = np.empty((n, 2))
-    _fk(parents, lengths, base, q, starts, tips)
-    grad[:, :] = 0.0
+    starts, tips = pose(parents, lengths, base, q)
     for k in range(len(pair_link)):
-        gap, px, py, nx, ny = _pair(k, starts, tips, radii, kinds, shapes, pair_link, pair_other,
-                                    pair_obstacle, pair_end)
+        gap, px, py, nx, ny = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link,
+                                       pair_other, pair_obstacle, pair_end)
         dist[k] = gap
         point[k, 0] = px
         point[k, 1] = py
         normal[k, 0] = nx
         normal[k, 1] = ny
-        _gradient_row(grad[k], anc, pair_link[k], starts, px, py, nx, ny, 1.0)
-        j = pair_other[k]
-        if j >= 0:  # the other link's closest point is p − d·n; it moves the gap the other way
-            d = gap + radii[pair_link[k]] + radii[j]
-            _gradient_row(grad[k], anc, j, starts, px - d * nx, py - d * ny, nx, ny, -1.0)
+        pair_gradient(k, gap, px, py, nx, ny, parents, starts, radii, pair_link, pair_other,
+                      grad[k])
 
 
-@njit(cache=True)
+@njit
 def _min_split(parents, lengths, base, radii, q, kinds, shapes, pair_link, pair_other,
                pair_obstacle, pair_end):
     """(min obstacle clearance, min self clearance) at q."""
-    n = len(q)
-    starts = np.empty((n, 2))
-    tips = np.empty((n, 2))
-    _fk(parents, lengths, base, q, starts, tips)
+    starts, tips = pose(parents, lengths, base, q)
     best_obs = np.inf
     best_self = np.inf
     for k in range(len(pair_link)):
-        g = _pair(k, starts, tips, radii, kinds, shapes, pair_link, pair_other, pair_obstacle,
-                  pair_end)[0]
+        g = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link, pair_other,
+                     pair_obstacle, pair_end)[0]
         if pair_other[k] >= 0:
             best_self = min(best_self, g)
         else:
@@ -309,7 +193,7 @@ def _min_split(parents, lengths, base, radii, q, kinds, shapes, pair_link, pair_
     return best_obs, best_self
 
 
-@njit(cache=True)
+@njit
 def _segment_walk(parents, lengths, base, radii, reach_from, qa, qb, kinds, shapes, pair_link,
                   pair_other, pair_obstacle, pair_end, floor, resolution, stop_below):
     """Walk the straight joint-space segment qa -> qb by conservative advancement.
@@ -364,7 +248,7 @@ def pair_distances_and_gradients(geo: Geometry, q: np.ndarray) -> PairDistances:
     m = geo.pairs
     dist, point, normal = np.empty(m), np.empty((m, 2)), np.empty((m, 2))
     grad = np.empty((m, geo.arm.n))
-    _distances_and_gradients(*_args(geo), geo.arm.ancestors, np.asarray(q, dtype=float),
+    _distances_and_gradients(*_args(geo), np.asarray(q, dtype=float),
                              *_pair_args(geo), dist, point, normal, grad)
     return PairDistances(dist, point, normal, grad)
 
@@ -424,7 +308,7 @@ def point_clearance(point: np.ndarray, obstacles: tuple[Obstacle, ...]) -> float
         elif isinstance(ob, HalfPlane):
             d = (px - ob.point[0]) * ob.normal[0] + (py - ob.point[1]) * ob.normal[1]
         else:
-            cx, cy = _closest_on_segment(ob.start[0], ob.start[1], ob.end[0], ob.end[1], px, py)
+            cx, cy = closest_on_segment(ob.start[0], ob.start[1], ob.end[0], ob.end[1], px, py)
             d = math.hypot(px - cx, py - cy) - ob.radius
         best = min(best, d)
     return best

@@ -50,6 +50,17 @@ def forward(parents, lengths, bx, by, q, starts, tips, angles):
 
 
 @njit
+def pose(parents, lengths, base, q):
+    """`forward` into new arrays: (starts, tips) for a base given as an array [x, y]."""
+    n = q.shape[0]
+    starts = np.empty((n, 2))
+    tips = np.empty((n, 2))
+    angles = np.empty(n)
+    forward(parents, lengths, base[0], base[1], q, starts, tips, angles)
+    return starts, tips
+
+
+@njit
 def point_rows(parents, starts, link, px, py, jac, r):
     """Rows r, r+1 of jac: ∂p/∂θ_j = ẑ × (p − p_j) for a point p on `link` and every joint j
     on its chain (Buss 2004, eq. 2, planar case), zero for the other joints."""

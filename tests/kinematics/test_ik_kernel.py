@@ -1,4 +1,4 @@
-"""The compiled kernel and the numpy reference loop give the same answers."""
+"""The compiled step and its numpy oracle give the same iterates, with and without obstacles."""
 
 from __future__ import annotations
 
@@ -8,8 +8,12 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from armctl.kinematics.avoidance.constraint import ConstraintFilter
+from armctl.kinematics.clearance import clearance_at, geometry
 from armctl.kinematics.fk import forward
+from armctl.kinematics.ik.loop import iterate
 from armctl.kinematics.model import Arm, Link
+from armctl.kinematics.obstacles import Circle
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.solve import solve_free
 from armctl.kinematics.targets import Target
@@ -43,8 +47,8 @@ def test_dls_kernel_matches_numpy_loop_iterate_for_iterate_on_random_trees() -> 
     held = 0
     for arm, q0, targets in random_problems(seed=7, count=40):
         held += any(t.position is None for t in targets)
-        fast = solve_free(arm, q0, targets, s, path=True, compiled=True)
-        ref = solve_free(arm, q0, targets, s, path=True, compiled=False)
+        fast = iterate(arm, q0, targets, s, record_path=True)
+        ref = iterate(arm, q0, targets, s, record_path=True, compiled=False)
         assert fast.status == ref.status
         assert fast.iterations == ref.iterations
         np.testing.assert_allclose(fast.q, ref.q, atol=1e-9)
@@ -67,3 +71,29 @@ def test_transpose_kernel_agrees_with_numpy_loop_up_to_rounding_at_rest() -> Non
         np.testing.assert_allclose(tips[0], tips[1], atol=1e-5)
         assert fast.error == pytest.approx(ref.error, abs=1e-6)
 
+
+
+def test_the_compiled_step_under_the_constraint_filter_matches_the_oracle_step_for_step() -> None:
+    # random trees with holds, orientations and limits among circles: the compiled proposal
+    # and the numpy one feed the same filter; iterate for iterate they must agree
+    s = SolverSettings(method="dls", max_iterations=60, margin=0.005)
+    rng = np.random.default_rng(3)
+    compared = qp = 0
+    for arm, q0, targets in random_problems(seed=11, count=25):
+        reach = sum(arm.lengths)
+        circles = tuple(Circle(tuple(rng.uniform(-reach, reach, 2)),
+                               float(rng.uniform(0.01, 0.04))) for _ in range(2))
+        geo = geometry(arm, circles)
+        if clearance_at(geo, np.clip(q0, arm.lower, arm.upper)) < s.margin:
+            continue
+        holds = [k for k, t in enumerate(targets) if t.position is None]
+        f_fast = ConstraintFilter(geo, s, holds)
+        f_ref = ConstraintFilter(geo, s, holds)
+        fast = iterate(arm, q0, targets, s, f_fast, record_path=True)
+        ref = iterate(arm, q0, targets, s, f_ref, record_path=True, compiled=False)
+        assert fast.status == ref.status
+        assert fast.iterations == ref.iterations
+        np.testing.assert_allclose(fast.path, ref.path, atol=1e-8)
+        compared += 1
+        qp += f_fast.qp_solves
+    assert compared >= 10 and qp > 0  # the QP path was compared too

@@ -28,20 +28,19 @@ has no simple-bound form.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import daqp
 import numpy as np
-from numba import njit
 
-from armctl.kinematics.clearance import Geometry, _fk, _gradient_row, _pair
-from armctl.kinematics.fk import forward
+from armctl.kinematics.clearance import Geometry
 from armctl.kinematics.ik.loop import StepContext
+from armctl.kinematics.jit import njit
+from armctl.kinematics.numeric import pair_gap, pair_gradient, pose
 from armctl.kinematics.settings import SolverSettings
 
 _INF = 1e30
-_SHRINKS = 6  # halvings of a step whose true distances violate the floor before it becomes 0
+SHRINKS = 6  # halvings of a step whose true distances violate the floor before it becomes 0
 # The dampers aim this far above the margin (m, or a tenth of the margin if larger): a step that
 # slides along an obstacle loses a little clearance to curvature (second order), and without the
 # buffer the true-distance check would halve every sliding step until the arm stalls.
@@ -50,28 +49,24 @@ _SLACK = 1e-9  # metres of round-off a true distance may lose
 _EQUALITY = 5  # DAQP's constraint sense for an equality row
 
 
-@njit(cache=True)
-def _damper_rows(parents, lengths, base, radii, anc, q, kinds, shapes, pair_link, pair_other,
-                 pair_obstacle, pair_end, lo, hi, aim, gain, dq, rows, rhs, dist):
-    """Every pair's gap, and the damper rows g·Δq >= −ξ(d − d_a) that can bind inside the box
-    lo <= Δq <= hi (written to rows/rhs). Returns (rows written, whether dq violates one)."""
-    n = len(q)
-    starts = np.empty((n, 2))
-    tips = np.empty((n, 2))
-    _fk(parents, lengths, base, q, starts, tips)
+@njit
+def _damper_rows(parents, lengths, base, radii, q, kinds, shapes, pair_link, pair_other,
+                 pair_obstacle, pair_end, lo, hi, aim, gain, dq, dist):
+    """Every pair's gap (into dist), and the damper rows g·Δq >= −ξ(d − d_a) that can bind
+    inside the box lo <= Δq <= hi. Returns (rows, right-hand sides, whether dq violates one);
+    the rows array has one row per pair that can bind, so it is never pairs × n when few can."""
+    n = q.shape[0]
+    starts, tips = pose(parents, lengths, base, q)
+    pairs = pair_link.shape[0]
+    g = np.empty(n)
+    keep = np.empty(pairs, dtype=np.int64)
     count = 0
     violated = False
-    g = np.empty(n)
-    for k in range(len(pair_link)):
-        gap, px, py, nx, ny = _pair(k, starts, tips, radii, kinds, shapes, pair_link,
-                                    pair_other, pair_obstacle, pair_end)
+    for k in range(pairs):
+        gap, px, py, nx, ny = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link,
+                                       pair_other, pair_obstacle, pair_end)
         dist[k] = gap
-        g[:] = 0.0
-        _gradient_row(g, anc, pair_link[k], starts, px, py, nx, ny, 1.0)
-        j = pair_other[k]
-        if j >= 0:
-            d = gap + radii[pair_link[k]] + radii[j]
-            _gradient_row(g, anc, j, starts, px - d * nx, py - d * ny, nx, ny, -1.0)
+        pair_gradient(k, gap, px, py, nx, ny, parents, starts, radii, pair_link, pair_other, g)
         b = -gain * (gap - aim)
         lowest = 0.0
         along = 0.0
@@ -79,32 +74,38 @@ def _damper_rows(parents, lengths, base, radii, anc, q, kinds, shapes, pair_link
             lowest += min(g[c] * lo[c], g[c] * hi[c])
             along += g[c] * dq[c]
         if lowest < b:  # the box lets g·Δq fall below b: the row can bind
-            rows[count, :] = g
-            rhs[count] = b
+            keep[count] = k
             count += 1
             if along < b:
                 violated = True
-    return count, violated
+    rows = np.empty((count, n))
+    rhs = np.empty(count)
+    for r in range(count):
+        k = keep[r]
+        gap, px, py, nx, ny = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link,
+                                       pair_other, pair_obstacle, pair_end)
+        pair_gradient(k, gap, px, py, nx, ny, parents, starts, radii, pair_link, pair_other,
+                      rows[r])
+        rhs[r] = -gain * (gap - aim)
+    return rows, rhs, violated
 
 
-@njit(cache=True)
+@njit
 def _safe_fraction(parents, lengths, base, radii, q, dq, kinds, shapes, pair_link, pair_other,
                    pair_obstacle, pair_end, before, margin, shrinks):
     """The largest of 1, 1/2, 1/4, ... (`shrinks` halvings) such that every pair's TRUE gap at
     q + s·dq stays >= min(margin, its gap `before`); 0 when none does."""
-    n = len(q)
-    starts = np.empty((n, 2))
-    tips = np.empty((n, 2))
+    n = q.shape[0]
     q_try = np.empty(n)
     s = 1.0
     for _ in range(shrinks + 1):
         for c in range(n):
             q_try[c] = q[c] + s * dq[c]
-        _fk(parents, lengths, base, q_try, starts, tips)
+        starts, tips = pose(parents, lengths, base, q_try)
         ok = True
-        for k in range(len(pair_link)):
-            gap = _pair(k, starts, tips, radii, kinds, shapes, pair_link, pair_other,
-                        pair_obstacle, pair_end)[0]
+        for k in range(pair_link.shape[0]):
+            gap = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link, pair_other,
+                           pair_obstacle, pair_end)[0]
             if gap < min(before[k], margin) - _SLACK:
                 ok = False
                 break
@@ -112,6 +113,15 @@ def _safe_fraction(parents, lengths, base, radii, q, dq, kinds, shapes, pair_lin
             return s
         s *= 0.5
     return 0.0
+
+
+@njit
+def _hold_drifts(parents, lengths, base, q, links, goals, out):
+    """How far each held tip (links[k]) is from its goal at q (into out)."""
+    starts, tips = pose(parents, lengths, base, q)
+    for k in range(links.shape[0]):
+        out[k] = np.sqrt((tips[links[k], 0] - goals[k, 0]) ** 2
+                         + (tips[links[k], 1] - goals[k, 1]) ** 2)
 
 
 class ConstraintFilter:
@@ -128,26 +138,23 @@ class ConstraintFilter:
         self.holds = tuple(holds)  # target indices that are locked tips
         self.hold_drift = hold_drift
         self.qp_solves = 0
-        self._rows = np.empty((geo.pairs, geo.arm.n))  # workspaces of the kernels
-        self._rhs = np.empty(geo.pairs)
+        arm = geo.arm
+        self._arm_args = (arm.parents, arm.lengths, arm.base_xy, arm.radii)
+        self._pair_args = (geo.kinds, geo.shapes, geo.pair_link, geo.pair_other,
+                           geo.pair_obstacle, geo.pair_end)
         self._dist = np.empty(geo.pairs)
-        self._bu = np.full(geo.arm.n + geo.pairs, _INF)  # the QP's bounds: box, then dampers
-        self._bl = np.empty(geo.arm.n + geo.pairs)
-        self._sense = np.zeros(geo.arm.n + geo.pairs, dtype=np.int32)
 
     def __call__(self, ctx: StepContext) -> np.ndarray:
-        arm, q, geo = self.arm, ctx.q, self.geo
+        arm, q = self.arm, ctx.q
         max_step = ctx.settings.max_step
         lo = np.minimum(np.maximum(arm.lower - q, -max_step), 0.0)
         hi = np.maximum(np.minimum(arm.upper - q, max_step), 0.0)
         dq = np.minimum(np.maximum(ctx.dq_task, lo), hi)
-        count, violated = _damper_rows(
-            arm.parents, arm.lengths, arm.base_xy, arm.radii, arm.ancestors, q, geo.kinds,
-            geo.shapes, geo.pair_link, geo.pair_other, geo.pair_obstacle, geo.pair_end, lo, hi,
-            self.aim, self.gain, dq, self._rows, self._rhs, self._dist)
+        rows, rhs, violated = _damper_rows(*self._arm_args, q, *self._pair_args, lo, hi,
+                                           self.aim, self.gain, dq, self._dist)
         hold_rows = self._hold_rows(ctx)
         if violated or hold_rows is not None:
-            dq = self._solve_qp(ctx, self._rows[:count], self._rhs[:count], lo, hi, hold_rows)
+            dq = self._solve_qp(ctx, rows, rhs, lo, hi, hold_rows)
         return self._true_check(ctx, q, dq, self._dist)
 
     def _hold_rows(self, ctx: StepContext) -> tuple[np.ndarray, np.ndarray] | None:
@@ -165,23 +172,24 @@ class ConstraintFilter:
 
     def _solve_qp(self, ctx: StepContext, grad: np.ndarray, rhs: np.ndarray, lo: np.ndarray,
                   hi: np.ndarray, hold_rows: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+        """min ½‖JΔq − e‖² + ½λ²‖Δq‖² under the dampers and the box (DAQP); when that is
+        infeasible (a pair inside the margin that cannot open while the tips stay locked),
+        first only forbid every pair from getting worse, then drop the locks."""
         jac = ctx.jacobian
         n = self.arm.n
         hess = jac.T @ jac
         hess.flat[::n + 1] += self.damping ** 2
         lin = -(jac.T @ ctx.error)
         self.qp_solves += 1
-        # infeasible as posed (a pair inside the margin that cannot open while the tips stay
-        # locked): first only forbid every pair from getting worse, then drop the locks
         attempts = [(False, hold_rows), (True, hold_rows)]
         if hold_rows is not None:
             attempts.append((True, None))
         k = len(rhs)
         for relax, holds in attempts:
-            lower = np.minimum(rhs, 0.0) if relax else rhs
             a = grad
-            bu, bl, sense = self._bu[:n + k], self._bl[:n + k], self._sense[:n + k]
-            bu[:n], bl[:n], bl[n:] = hi, lo, lower
+            bu = np.concatenate([hi, np.full(k, _INF)])
+            bl = np.concatenate([lo, np.minimum(rhs, 0.0) if relax else rhs])
+            sense = np.zeros(n + k, dtype=np.int32)
             if holds is not None:
                 a = np.vstack([grad, holds[0]])
                 bu = np.concatenate([bu, holds[1]])
@@ -196,34 +204,26 @@ class ConstraintFilter:
                     return np.minimum(np.maximum(x, lo), hi)
         return np.zeros(n)
 
-    def _true_check(self, ctx: StepContext | None, q: np.ndarray, dq: np.ndarray,
+    def _true_check(self, ctx: StepContext, q: np.ndarray, dq: np.ndarray,
                     before: np.ndarray) -> np.ndarray:
         """Halve the step until no pair's true gap ends below min(margin, its gap now) and no
-        locked tip drifts past `hold_drift` (or more than it already has). `ctx` (its pose and
-        targets) is read only with holds."""
+        locked tip drifts past `hold_drift` (or more than it already has)."""
         if not dq.any():
             return dq
-        arm, geo = self.arm, self.geo
-        s = _safe_fraction(arm.parents, arm.lengths, arm.base_xy, arm.radii, q, dq, geo.kinds,
-                           geo.shapes, geo.pair_link, geo.pair_other, geo.pair_obstacle,
-                           geo.pair_end, before, self.margin, _SHRINKS)
+        s = _safe_fraction(*self._arm_args, q, dq, *self._pair_args, before, self.margin,
+                           SHRINKS)
         dq = dq * s
-        while self.holds and ctx is not None and dq.any() and not self._holds_ok(ctx, q, q + dq):
+        if not self.holds or not dq.any():
+            return dq
+        held = [ctx.targets[k] for k in self.holds]
+        links = np.array([t.link for t in held], dtype=np.int64)
+        goals = np.array([t.position for t in held], dtype=float).reshape(len(held), 2)
+        now, nxt = np.empty(len(held)), np.empty(len(held))
+        _hold_drifts(*self._arm_args[:3], q, links, goals, now)
+        allowed = np.maximum(self.hold_drift, now) + _SLACK
+        while dq.any():
+            _hold_drifts(*self._arm_args[:3], q + dq, links, goals, nxt)
+            if np.all(nxt <= allowed):
+                break
             dq = dq * 0.5 if np.max(np.abs(dq)) > 1e-9 else np.zeros_like(dq)
         return dq
-
-    def _holds_ok(self, ctx: StepContext, q: np.ndarray, q_next: np.ndarray) -> bool:
-        if not self.holds:
-            return True
-        tips_now = ctx.pose.tips
-        tips_next = forward(self.arm, q_next).tips
-        for k in self.holds:
-            t = ctx.targets[k]
-            assert t.position is not None
-            now = math.hypot(tips_now[t.link, 0] - t.position[0],
-                             tips_now[t.link, 1] - t.position[1])
-            nxt = math.hypot(tips_next[t.link, 0] - t.position[0],
-                             tips_next[t.link, 1] - t.position[1])
-            if nxt > max(self.hold_drift, now) + _SLACK:
-                return False
-        return True

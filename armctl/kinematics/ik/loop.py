@@ -32,6 +32,7 @@ from typing import NamedTuple
 import numpy as np
 
 from armctl.kinematics.fk import Pose, forward
+from armctl.kinematics.ik import step
 from armctl.kinematics.ik.methods import method_step, priority_step
 from armctl.kinematics.ik.step import MAX_TRIES, MIN_DAMPING
 from armctl.kinematics.model import Arm
@@ -45,7 +46,6 @@ from armctl.kinematics.targets import (
     task_error,
     task_jacobian,
 )
-
 
 
 class StepContext(NamedTuple):
@@ -222,50 +222,178 @@ def _propose(arm: Arm, q: np.ndarray, cost: _Cost, jac: np.ndarray, e: np.ndarra
     return _Proposal(np.zeros(arm.n), q, forward(arm, q), cost, lam if dls else damping)
 
 
-def _apply_filter(arm: Arm, q: np.ndarray, pose: Pose, jac: np.ndarray, e: np.ndarray,
-                  prop: _Proposal, targets: tuple[Target, ...], settings: SolverSettings,
-                  step_filter: StepFilter) -> np.ndarray:
+def _apply_filter(arm: Arm, ctx: StepContext, step_filter: StepFilter) -> np.ndarray:
     """The next q from the filter's step (scaled to max_step, clipped to the limits)."""
-    ctx = StepContext(q, pose, jac, e, prop.dq, settings, arm, targets)
     dq = np.asarray(step_filter(ctx), dtype=float)
     if dq.shape != (arm.n,) or not np.all(np.isfinite(dq)):
         raise ValueError(f"step filter returned {dq!r}; it must be {arm.n} finite numbers")
-    return arm.clamp(q + scale_step(dq, settings.max_step))
+    return arm.clamp(ctx.q + scale_step(dq, ctx.settings.max_step))
+
+
+class _Compiled:
+    """One solve in the compiled step (`ik.step`): `begin` at q0, then `propose` and `settle`
+    on one scratch array, whose views (the pose, the Jacobian, the clamped error, the trial
+    and the proposal) this reads without copying."""
+
+    def __init__(self, arm: Arm, q0: np.ndarray, targets: tuple[Target, ...],
+                 settings: SolverSettings) -> None:
+        self.arrays = step.arm_arrays(arm)
+        self.tgt = step.pack_targets(targets)
+        self.prm = step.params(arm.base, settings)
+        m = sum(t.rows for t in targets)
+        self.ws = np.empty(step.work_size(arm.n, m))
+        self.st = np.empty(step.N_STATE)
+        self.q = np.empty(arm.n)
+        self.held = step.begin(*self.arrays, self.tgt, self.prm,
+                               np.ascontiguousarray(q0, dtype=float), self.q, self.st, self.ws)
+        v = step.views(self.ws, arm.n, m)
+        self.starts, self.tips, self.angles, self.jac, self.ec = v[0], v[1], v[2], v[3], v[5]
+        self.q_try, self.taken = v[10], v[12]
+
+    @property
+    def worst(self) -> float:
+        return float(self.st[step.S_WORST])
+
+    def pose(self) -> Pose:
+        return Pose(self.starts.copy(), self.tips.copy(), self.angles.copy())
+
+    def propose(self, q: np.ndarray, floor: float) -> bool:
+        return step.propose(*self.arrays, self.tgt, self.prm, q, self.st, self.ws, self.held,
+                            floor)
+
+    def settle(self, q: np.ndarray) -> None:
+        step.settle(self.arrays.parents, self.arrays.lengths, self.tgt, self.prm, q, self.st,
+                    self.ws)
+
+    def context(self, q: np.ndarray, pose: Pose, arm: Arm, targets: tuple[Target, ...],
+                settings: SolverSettings) -> StepContext:
+        return StepContext(q, pose, self.jac.copy(), self.ec.copy(), self.taken.copy(), settings,
+                           arm, targets)
+
+
+def _use_compiled(settings: SolverSettings, compiled: bool | None) -> bool:
+    if compiled is None:
+        return step.supports(settings)
+    if compiled and not step.supports(settings):
+        raise ValueError(f"the compiled step has no method {settings.method!r}")
+    return compiled
 
 
 def ik_step(arm: Arm, q: np.ndarray, targets: Sequence[Target], settings: SolverSettings,
-            step_filter: StepFilter | None = None) -> np.ndarray:
+            step_filter: StepFilter | None = None, compiled: bool | None = None) -> np.ndarray:
     """One iteration from `q` toward `targets`: the next q, inside the joint limits.
 
     A hold target (position None) holds where its tip is at this `q`; a controller that wants
-    it held where it was at the start resolves it once with `resolve_holds`.
+    it held where it was at the start resolves it once with `resolve_holds`. dls and transpose
+    run the compiled step (`compiled=False`: the numpy oracle), pinv and sdls the numpy one.
     """
     q = arm.clamp(np.asarray(q, dtype=float))
     targets = resolve_holds(arm, q, targets)
+    lam = max(settings.damping, MIN_DAMPING)
+    if _use_compiled(settings, compiled):
+        eng = _Compiled(arm, q, targets, settings)
+        pose = eng.pose() if step_filter is not None else None
+        moved = eng.propose(q, lam)
+        if step_filter is None:
+            return eng.q_try.copy() if moved else q
+        assert pose is not None
+        return _apply_filter(arm, eng.context(q, pose, arm, targets, settings), step_filter)
     pose = forward(arm, q)
     e_full = task_error(pose, targets)
     jac = task_jacobian(arm, pose, targets)
     e = clamp_error(e_full, targets, settings.max_error, settings.gamma_max)
-    lam = max(settings.damping, MIN_DAMPING)
     split = split_task(targets)
     prop = _propose(arm, q, _cost(pose, targets, split, e_full), jac, e, e_full, targets,
                     settings, lam, split, lam)
     if step_filter is None:
         return prop.q
-    return _apply_filter(arm, q, pose, jac, e, prop, targets, settings, step_filter)
+    ctx = StepContext(q, pose, jac, e, prop.dq, settings, arm, targets)
+    return _apply_filter(arm, ctx, step_filter)
 
 
 def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: SolverSettings,
             step_filter: StepFilter | None = None,
             on_iterate: Callable[[int, np.ndarray], None] | None = None,
-            record_path: bool = False) -> IKRun:
+            record_path: bool = False, compiled: bool | None = None) -> IKRun:
     """Iterate from `q0` (clipped to the limits) until reached, at rest or out of iterations.
 
     Hold targets keep their tips where they are at `q0`. `on_iterate(k, q)` sees every iterate,
-    k = 0 for the start.
+    k = 0 for the start. dls and transpose take the compiled step (`ik.step`; without a filter
+    or callback the whole loop is one compiled call, `step.run`); `compiled=False` runs the
+    numpy oracle of the same step, which pinv and sdls always use.
     """
     q = arm.clamp(np.asarray(q0, dtype=float))
     targets = resolve_holds(arm, q, targets)
+    if _use_compiled(settings, compiled):
+        if step_filter is None and on_iterate is None:
+            return _run(arm, q, targets, settings, record_path)
+        return _iterate_compiled(arm, q, targets, settings, step_filter, on_iterate,
+                                 record_path)
+    return _iterate_reference(arm, q, targets, settings, step_filter, on_iterate, record_path)
+
+
+def _run(arm: Arm, q: np.ndarray, targets: tuple[Target, ...], settings: SolverSettings,
+         record_path: bool) -> IKRun:
+    """The whole loop in one compiled call."""
+    eng_tgt = step.pack_targets(targets)
+    n = arm.n
+    path = np.empty((settings.max_iterations + 1 if record_path else 0, n))
+    q_out = np.empty(n)
+    ws = np.empty(step.work_size(n, sum(t.rows for t in targets)))
+    code, worst, k = step.run(*step.arm_arrays(arm), eng_tgt, step.params(arm.base, settings),
+                              np.ascontiguousarray(q), path, 0, q_out, ws)
+    return IKRun(step.STATUS_NAMES[code], q_out, float(worst), k,
+                 path[:k + 1].copy() if record_path else None)
+
+
+def _iterate_compiled(arm: Arm, q: np.ndarray, targets: tuple[Target, ...],
+                      settings: SolverSettings, step_filter: StepFilter | None,
+                      on_iterate: Callable[[int, np.ndarray], None] | None,
+                      record_path: bool) -> IKRun:
+    """The loop in Python around the compiled step, for a step filter or a callback."""
+    eng = _Compiled(arm, q, targets, settings)
+    q = eng.q.copy()
+    path = [q] if record_path else None
+    if on_iterate is not None:
+        on_iterate(0, q)
+    status = "stalled"
+    k = 0
+    while True:
+        if eng.worst <= settings.tolerance:
+            status = "reached"
+            break
+        if k >= settings.max_iterations:
+            break
+        pose = eng.pose() if step_filter is not None else None
+        moved = eng.propose(q, damping_floor(settings, eng.worst))
+        if step_filter is not None:
+            assert pose is not None
+            q_next = _apply_filter(arm, eng.context(q, pose, arm, targets, settings),
+                                   step_filter)
+            eng.settle(q_next)
+        elif moved:
+            q_next = eng.q_try.copy()
+        else:
+            q_next = q
+            eng.settle(q)
+        moved_by = float(np.max(np.abs(q_next - q)))
+        q = q_next
+        k += 1
+        if path is not None:
+            path.append(q)
+        if on_iterate is not None:
+            on_iterate(k, q)
+        if moved_by < settings.rest_step:
+            status = "reached" if eng.worst <= settings.tolerance else "unreachable"
+            break
+    return IKRun(status, q, eng.worst, k, np.array(path) if path is not None else None)
+
+
+def _iterate_reference(arm: Arm, q: np.ndarray, targets: tuple[Target, ...],
+                       settings: SolverSettings, step_filter: StepFilter | None,
+                       on_iterate: Callable[[int, np.ndarray], None] | None,
+                       record_path: bool) -> IKRun:
+    """The numpy oracle's loop (and pinv's and sdls's)."""
     split = split_task(targets)
     tol = settings.tolerance
     pose = forward(arm, q)
@@ -292,9 +420,10 @@ def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: Solve
         if step_filter is None:
             q_next, pose = prop.q, prop.pose
         else:
-            q_next = _apply_filter(arm, q, pose, jac, e, prop, targets, settings, step_filter)
+            ctx = StepContext(q, pose, jac, e, prop.dq, settings, arm, targets)
+            q_next = _apply_filter(arm, ctx, step_filter)
             pose = forward(arm, q_next)
-        step = float(np.max(np.abs(q_next - q)))
+        step_size = float(np.max(np.abs(q_next - q)))
         q = q_next
         k += 1
         e_full = task_error(pose, targets)
@@ -304,7 +433,7 @@ def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: Solve
             path.append(q)
         if on_iterate is not None:
             on_iterate(k, q)
-        if step < settings.rest_step:
+        if step_size < settings.rest_step:
             status = "reached" if worst <= tol else "unreachable"
             break
     return IKRun(status, q, worst, k, np.array(path) if path is not None else None)

@@ -12,7 +12,7 @@ Kim 2005, sec. 4):
    it descends; an accepted dls step sets the next λ from the gain ratio (Levenberg–Marquardt).
 A step filter (obstacle avoidance) runs between `propose` and the move, in `ik.loop.iterate`.
 
-Everything works in one flat scratch array `ws` (`work_size` floats) laid out by `_views`, so a
+Everything works in one flat scratch array `ws` (`work_size` floats) laid out by `views`, so a
 solve allocates nothing per iteration. The arm is passed as its parents/lengths/limits arrays
 (`arm_arrays`); a Jacobian row walks one parent chain (O(depth)), so an iteration costs
 O(n · rows), and the scratch is O(n · rows) too: no n×n array, with or without holds.
@@ -121,7 +121,7 @@ def task_rows(tgt):
 
 
 def work_size(n: int, m: int) -> int:
-    """Floats of scratch for n joints and m task rows (`_views` lays them out)."""
+    """Floats of scratch for n joints and m task rows (`views` lays them out)."""
     return 12 * n + 6 * m + m * m + 3 * m * n + 3 * m * m + 2 * m + 2 * n
 
 
@@ -129,7 +129,7 @@ work_size_jit = njit(work_size)
 
 
 @njit
-def _views(ws, n, m):
+def views(ws, n, m):
     o = 0
     starts = ws[o:o + 2 * n].reshape((n, 2))
     o += 2 * n
@@ -430,7 +430,7 @@ def begin(parents, lengths, lower, upper, tgt, prm, q0, q, st, ws):
     n = q0.shape[0]
     m = task_rows(tgt)
     starts, tips, angles, jac, e, ec, e0, a, y, dq, q_try, free, taken, order, pw = \
-        _views(ws, n, m)
+        views(ws, n, m)
     mh = 0
     held = 0
     for pass_held in (True, False):
@@ -465,7 +465,7 @@ def propose(parents, lengths, lower, upper, tgt, prm, q, st, ws, mh, floor):
     n = q.shape[0]
     m = task_rows(tgt)
     starts, tips, angles, jac, e, ec, e0, a, y, dq, q_try, free, taken, order, pw = \
-        _views(ws, n, m)
+        views(ws, n, m)
     method = int(prm[P_METHOD])
     tol = prm[P_TOL]
     max_step = prm[P_MAXSTEP]
@@ -553,7 +553,7 @@ def settle(parents, lengths, tgt, prm, q, st, ws):
     n = q.shape[0]
     m = task_rows(tgt)
     starts, tips, angles, jac, e, ec, e0, a, y, dq, q_try, free, taken, order, pw = \
-        _views(ws, n, m)
+        views(ws, n, m)
     forward(parents, lengths, prm[P_BASEX], prm[P_BASEY], q, starts, tips, angles)
     cost, worst, cost_h, _ = _error(tgt, tips, angles, e)
     st[S_COST] = cost
@@ -577,7 +577,7 @@ def run(parents, lengths, lower, upper, tgt, prm, q0, path, row0, q, ws):
     n = q0.shape[0]
     st = np.empty(N_STATE)
     mh = begin(parents, lengths, lower, upper, tgt, prm, q0, q, st, ws)
-    q_try = _views(ws, n, task_rows(tgt))[10]
+    q_try = views(ws, n, task_rows(tgt))[10]
     tol = prm[P_TOL]
     max_it = int(prm[P_MAXIT])
     rest = prm[P_REST]
