@@ -33,6 +33,7 @@ from armctl.kinematics.numeric import (
     pair_gap,
     pair_gradient,
     pose,
+    self_gap_bound,
 )
 from armctl.kinematics.obstacles import Circle, HalfPlane, Obstacle, Segment, moved
 
@@ -100,14 +101,16 @@ def pack_obstacles(obstacles: tuple[Obstacle, ...]) -> tuple[np.ndarray, np.ndar
 
 def self_collision_pairs(arm: Arm) -> list[tuple[int, int]]:
     """Pairs of links that share no joint: not parent and child, not siblings (nor two roots)."""
-    parents = [link.parent for link in arm.links]
-    out = []
-    for i in range(arm.n):
-        for j in range(i + 1, arm.n):
-            if parents[j] == i or parents[i] == j or parents[i] == parents[j]:
-                continue
-            out.append((i, j))
-    return out
+    i, j = _self_pairs(arm)
+    return list(zip(i.tolist(), j.tolist(), strict=True))
+
+
+def _self_pairs(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+    """`self_collision_pairs` as two index arrays (i < j), built without a Python loop."""
+    i, j = np.triu_indices(arm.n, 1)
+    p = arm.parents
+    keep = (p[j] != i) & (p[i] != j) & (p[i] != p[j])
+    return i[keep], j[keep]
 
 
 def _reach_from(arm: Arm) -> np.ndarray:
@@ -124,24 +127,21 @@ def _reach_from(arm: Arm) -> np.ndarray:
 def geometry(arm: Arm, obstacles: tuple[Obstacle, ...], self_collision: bool = True) -> Geometry:
     """The packed scene; cached, so building a step filter per control cycle costs nothing."""
     kinds, shapes = pack_obstacles(tuple(obstacles))
-    link, other, obst, end = [], [], [], []
-    for i in range(arm.n):
-        for k in range(len(obstacles)):
-            ends = (0, 1) if kinds[k] == HALF_PLANE else (-1,)
-            for e in ends:
-                link.append(i)
-                other.append(-1)
-                obst.append(k)
-                end.append(e)
+    # per link, one pair per obstacle (two for a half-plane: the link's start and tip)
+    ends = [(k, e) for k in range(len(obstacles))
+            for e in ((0, 1) if kinds[k] == HALF_PLANE else (-1,))]
+    links = np.repeat(np.arange(arm.n, dtype=np.int64), len(ends))
+    obst = np.tile(np.array([k for k, _ in ends], dtype=np.int64), arm.n)
+    end = np.tile(np.array([e for _, e in ends], dtype=np.int64), arm.n)
+    other = np.full(len(links), -1, dtype=np.int64)
     if self_collision:
-        for i, j in self_collision_pairs(arm):
-            link.append(i)
-            other.append(j)
-            obst.append(-1)
-            end.append(-1)
-    as_int = lambda v: np.array(v, dtype=np.int64)  # noqa: E731
-    return Geometry(arm, tuple(obstacles), kinds, shapes, as_int(link), as_int(other),
-                    as_int(obst), as_int(end), _reach_from(arm))
+        si, sj = _self_pairs(arm)
+        links = np.concatenate([links, si])
+        other = np.concatenate([other, sj])
+        obst = np.concatenate([obst, np.full(len(si), -1, dtype=np.int64)])
+        end = np.concatenate([end, np.full(len(si), -1, dtype=np.int64)])
+    return Geometry(arm, tuple(obstacles), kinds, shapes, links, other, obst, end,
+                    _reach_from(arm))
 
 
 _closest_on_segment = closest_on_segment  # the name callers used before numeric.py
@@ -184,6 +184,9 @@ def _min_split(parents, lengths, base, radii, q, kinds, shapes, pair_link, pair_
     best_obs = np.inf
     best_self = np.inf
     for k in range(len(pair_link)):
+        if pair_other[k] >= 0 and self_gap_bound(k, starts, tips, radii, pair_link,
+                                                 pair_other) >= best_self:
+            continue  # cannot be the closest self pair
         g = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link, pair_other,
                      pair_obstacle, pair_end)[0]
         if pair_other[k] >= 0:

@@ -1,4 +1,7 @@
-"""Forward kinematics: local joint angles -> global link positions and absolute angles."""
+"""Forward kinematics: local joint angles -> global link positions and absolute angles.
+
+The arithmetic is `numeric.forward`, the package's one FK (compiled); this wraps it in a `Pose`.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +9,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from armctl.kinematics.model import BASE, Arm
+from armctl.kinematics.model import Arm
+from armctl.kinematics.numeric import forward as _forward
 
 
 class Pose(NamedTuple):
@@ -19,21 +23,13 @@ class Pose(NamedTuple):
 
 
 def forward(arm: Arm, q: np.ndarray) -> Pose:
-    """One pass, parents first: θ_i = θ_parent + q_i, tip_i = start_i + L_i·(cos θ_i, sin θ_i)."""
-    q = np.asarray(q, dtype=float)
+    """θ_i = θ_parent + q_i, tip_i = start_i + L_i·(cos θ_i, sin θ_i), parents first."""
+    q = np.ascontiguousarray(q, dtype=float)
+    if q.shape != (arm.n,):
+        raise ValueError(f"q must have {arm.n} angles, got shape {q.shape}")
     n = arm.n
-    angles = np.empty(n)
-    starts = np.empty((n, 2))
-    tips = np.empty((n, 2))
-    for i, link in enumerate(arm.links):
-        if link.parent == BASE:
-            angles[i] = q[i]
-            starts[i] = arm.base_xy
-        else:
-            angles[i] = angles[link.parent] + q[i]
-            starts[i] = tips[link.parent]
-        tips[i, 0] = starts[i, 0] + link.length * np.cos(angles[i])
-        tips[i, 1] = starts[i, 1] + link.length * np.sin(angles[i])
+    starts, tips, angles = np.empty((n, 2)), np.empty((n, 2)), np.empty(n)
+    _forward(arm.parents, arm.lengths, arm.base[0], arm.base[1], q, starts, tips, angles)
     return Pose(starts, tips, angles)
 
 

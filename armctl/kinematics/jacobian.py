@@ -2,7 +2,7 @@
 
 For a revolute joint j about ẑ at p_j, a point s that joint j moves has
 ∂s/∂θ_j = ẑ × (s − p_j) = (−(s_y − p_y), s_x − p_x)  (Buss 2004, eq. 2, planar case);
-the column is zero for joints that are not ancestors of the point's link.
+the column is zero for joints that are not on the point's link's chain (`Arm.chain`).
 """
 
 from __future__ import annotations
@@ -15,11 +15,11 @@ from armctl.kinematics.model import Arm
 
 def point_jacobian(arm: Arm, pose: Pose, link: int, point: np.ndarray) -> np.ndarray:
     """The 2×n Jacobian of a point rigidly attached to `link` (global coordinates)."""
-    moves = arm.ancestors[link]
-    d = np.asarray(point, dtype=float) - pose.starts
+    moves = arm.chain(link)
+    d = np.asarray(point, dtype=float) - pose.starts[moves]
     jac = np.zeros((2, arm.n))
-    jac[0, moves] = -d[moves, 1]
-    jac[1, moves] = d[moves, 0]
+    jac[0, moves] = -d[:, 1]
+    jac[1, moves] = d[:, 0]
     return jac
 
 
@@ -30,4 +30,6 @@ def tip_jacobian(arm: Arm, pose: Pose, link: int) -> np.ndarray:
 
 def angle_jacobian(arm: Arm, link: int) -> np.ndarray:
     """The 1×n Jacobian of a link's absolute angle: 1 for each joint that turns it."""
-    return arm.ancestors[link].astype(float)[None, :]
+    jac = np.zeros((1, arm.n))
+    jac[0, arm.chain(link)] = 1.0
+    return jac

@@ -17,6 +17,11 @@ import numpy as np
 from armctl.errors import InputError
 
 BASE = -1  # parent index of a link attached to the base
+# The most links an arm may have. Checked before anything is allocated: clearance pairs every
+# two links that share no joint (self-collision), about n²/2 pairs, so 2,000 links already
+# make two million pairs (64 MB of indices); 10,000 would make fifty million. A Dynamixel bus
+# addresses at most 253 servos, so no physical arm comes near either.
+MAX_LINKS = 2000
 
 
 @dataclass(frozen=True)
@@ -41,6 +46,9 @@ class Arm:
     def __post_init__(self) -> None:
         if not self.links:
             raise InputError("an arm needs at least one link")
+        if len(self.links) > MAX_LINKS:
+            raise InputError(f"the arm has {len(self.links)} links; armctl handles at most "
+                             f"{MAX_LINKS} (clearance pairs every two links)")
         seen: set[str] = set()
         for i, link in enumerate(self.links):
             if link.name in seen:
@@ -119,9 +127,20 @@ class Arm:
     def base_xy(self) -> np.ndarray:
         return np.array(self.base, dtype=float)
 
+    def chain(self, link: int) -> np.ndarray:
+        """The joints that move `link`: itself and its ancestors, root first (O(depth))."""
+        out = []
+        j = link % self.n
+        while j != BASE:
+            out.append(j)
+            j = self.links[j].parent
+        return np.array(out[::-1], dtype=np.int64)
+
     @cached_property
     def ancestors(self) -> np.ndarray:
-        """``ancestors[i, j]`` is True when joint j moves link i (j is i or an ancestor of i)."""
+        """``ancestors[i, j]`` is True when joint j moves link i (j is i or an ancestor of i).
+        An n×n matrix: the kinematics walks `chain` instead; this is for callers that want
+        masks over small arms."""
         anc = np.zeros((self.n, self.n), dtype=bool)
         for i, link in enumerate(self.links):
             if link.parent != BASE:
@@ -136,7 +155,10 @@ class Arm:
     @cached_property
     def link_reach(self) -> tuple[float, ...]:
         """How far each link's tip can be from the base: its chain's lengths, fully stretched."""
-        return tuple(float(r) for r in self.ancestors @ self.lengths)
+        reach: list[float] = []
+        for link in self.links:  # root first, as numeric.chain_length sums
+            reach.append((reach[link.parent] if link.parent != BASE else 0.0) + link.length)
+        return tuple(reach)
 
     @cached_property
     def reach(self) -> float:

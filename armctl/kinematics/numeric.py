@@ -87,12 +87,21 @@ def angle_row(parents, link, jac, r):
 
 @njit
 def chain_length(parents, lengths, link):
-    """The link's chain fully stretched: the sum of its own and its ancestors' lengths."""
-    total = 0.0
+    """The link's chain fully stretched: its own and its ancestors' lengths summed root first,
+    in the order (so to the last bit) of `model.Arm.link_reach`."""
+    depth = 0
     j = link
     while j >= 0:
-        total += lengths[j]
+        depth += 1
         j = parents[j]
+    chain = np.empty(depth, dtype=np.int64)
+    j = link
+    for d in range(depth - 1, -1, -1):
+        chain[d] = j
+        j = parents[j]
+    total = 0.0
+    for d in range(depth):
+        total += lengths[chain[d]]
     return total
 
 
@@ -255,3 +264,16 @@ def pair_gradient(k, gap, px, py, nx, ny, parents, starts, radii, pair_link, pai
     if j >= 0:
         d = gap + radii[pair_link[k]] + radii[j]
         gradient_row(row, parents, j, starts, px - d * nx, py - d * ny, nx, ny, -1.0)
+
+
+@njit
+def self_gap_bound(k, starts, tips, radii, pair_link, pair_other):
+    """A lower bound on the gap of self pair k from the links' midpoints (every point of a link
+    is within half its length of its midpoint): a few flops, where `pair_gap` is ~40."""
+    i = pair_link[k]
+    j = pair_other[k]
+    dx = 0.5 * (starts[i, 0] + tips[i, 0] - starts[j, 0] - tips[j, 0])
+    dy = 0.5 * (starts[i, 1] + tips[i, 1] - starts[j, 1] - tips[j, 1])
+    hi = 0.5 * math.sqrt((tips[i, 0] - starts[i, 0]) ** 2 + (tips[i, 1] - starts[i, 1]) ** 2)
+    hj = 0.5 * math.sqrt((tips[j, 0] - starts[j, 0]) ** 2 + (tips[j, 1] - starts[j, 1]) ** 2)
+    return math.sqrt(dx * dx + dy * dy) - hi - hj - radii[i] - radii[j]

@@ -17,6 +17,7 @@ import numpy as np
 
 from armctl.kinematics.fk import Pose, forward
 from armctl.kinematics.model import Arm
+from armctl.kinematics.numeric import wrap
 
 
 @dataclass(frozen=True)
@@ -66,8 +67,9 @@ def hold_rows(targets: Sequence[Target]) -> np.ndarray:
 
 
 def wrap_angle(a: float) -> float:
-    """An angle difference brought into [-π, π), so an orientation error turns the short way."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+    """An angle difference brought into [-π, π), so an orientation error turns the short way
+    (`numeric.wrap`, the compiled kernels' one definition)."""
+    return wrap(a)
 
 
 def task_size(targets: Sequence[Target]) -> int:
@@ -91,15 +93,15 @@ def task_error(pose: Pose, targets: Sequence[Target]) -> np.ndarray:
 
 
 def task_jacobian(arm: Arm, pose: Pose, targets: Sequence[Target]) -> np.ndarray:
-    """The stacked m×n Jacobian: ∂tip/∂θ_j = ẑ × (tip − p_j) for ancestors j (Buss 2004, eq. 2),
-    and a row of ones over the ancestors for an absolute angle."""
+    """The stacked m×n Jacobian: ∂tip/∂θ_j = ẑ × (tip − p_j) for the joints j
+    on the link's chain (Buss 2004, eq. 2), and a row of ones over them for an absolute angle."""
     jac = np.zeros((task_size(targets), arm.n))
     r = 0
     for t in targets:
-        moves = arm.ancestors[t.link]
-        d = pose.tips[t.link] - pose.starts
-        jac[r, moves] = -d[moves, 1]
-        jac[r + 1, moves] = d[moves, 0]
+        moves = arm.chain(t.link)
+        d = pose.tips[t.link] - pose.starts[moves]
+        jac[r, moves] = -d[:, 1]
+        jac[r + 1, moves] = d[:, 0]
         r += 2
         if t.orientation is not None:
             jac[r, moves] = 1.0

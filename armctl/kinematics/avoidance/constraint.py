@@ -36,7 +36,7 @@ import numpy as np
 from armctl.kinematics.clearance import Geometry
 from armctl.kinematics.ik.loop import StepContext
 from armctl.kinematics.jit import njit
-from armctl.kinematics.numeric import pair_gap, pair_gradient, pose
+from armctl.kinematics.numeric import pair_gap, pair_gradient, pose, self_gap_bound
 from armctl.kinematics.settings import SolverSettings
 
 _INF = 1e30
@@ -46,13 +46,19 @@ SHRINKS = 6  # halvings of a step whose true distances violate the floor before 
 # buffer the true-distance check would halve every sliding step until the arm stalls.
 BUFFER = 1e-3
 _SLACK = 1e-9  # metres of round-off a true distance may lose
+# Arms with more links than this give a damper row to a self pair (two links) only within two
+# link lengths (their longest) of the aim: on a long arm every pair "can bind" inside the step
+# box, and n²/2 rows of n columns would not fit in memory. The true-distance check still guards
+# every pair, near or far.
+SELF_ROWS_ALL = 64
 _EQUALITY = 5  # DAQP's constraint sense for an equality row
 
 
 @njit
 def _damper_rows(parents, lengths, base, radii, q, kinds, shapes, pair_link, pair_other,
-                 pair_obstacle, pair_end, lo, hi, aim, gain, dq, dist):
-    """Every pair's gap (into dist), and the damper rows g·Δq >= −ξ(d − d_a) that can bind
+                 pair_obstacle, pair_end, lo, hi, aim, gain, dq, dist, self_band):
+    """Every pair's gap (into dist; for a self pair far from touching, a lower bound of it, which
+    is all `_safe_fraction` needs), and the damper rows g·Δq >= −ξ(d − d_a) that can bind
     inside the box lo <= Δq <= hi. Returns (rows, right-hand sides, whether dq violates one);
     the rows array has one row per pair that can bind, so it is never pairs × n when few can."""
     n = q.shape[0]
@@ -62,10 +68,18 @@ def _damper_rows(parents, lengths, base, radii, q, kinds, shapes, pair_link, pai
     keep = np.empty(pairs, dtype=np.int64)
     count = 0
     violated = False
+    long_arm = n > SELF_ROWS_ALL  # then self pairs beyond aim + self_band get no row
     for k in range(pairs):
+        if long_arm and pair_other[k] >= 0:
+            bound = self_gap_bound(k, starts, tips, radii, pair_link, pair_other)
+            if bound >= aim + self_band:
+                dist[k] = bound
+                continue
         gap, px, py, nx, ny = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link,
                                        pair_other, pair_obstacle, pair_end)
         dist[k] = gap
+        if long_arm and pair_other[k] >= 0 and gap >= aim + self_band:
+            continue
         pair_gradient(k, gap, px, py, nx, ny, parents, starts, radii, pair_link, pair_other, g)
         b = -gain * (gap - aim)
         lowest = 0.0
@@ -104,9 +118,13 @@ def _safe_fraction(parents, lengths, base, radii, q, dq, kinds, shapes, pair_lin
         starts, tips = pose(parents, lengths, base, q_try)
         ok = True
         for k in range(pair_link.shape[0]):
+            floor = min(before[k], margin) - _SLACK
+            if pair_other[k] >= 0 and self_gap_bound(k, starts, tips, radii, pair_link,
+                                                     pair_other) >= floor:
+                continue  # clear by the cheap bound
             gap = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link, pair_other,
                            pair_obstacle, pair_end)[0]
-            if gap < min(before[k], margin) - _SLACK:
+            if gap < floor:
                 ok = False
                 break
         if ok:
@@ -143,6 +161,7 @@ class ConstraintFilter:
         self._pair_args = (geo.kinds, geo.shapes, geo.pair_link, geo.pair_other,
                            geo.pair_obstacle, geo.pair_end)
         self._dist = np.empty(geo.pairs)
+        self._self_band = 2.0 * float(np.max(arm.lengths))
 
     def __call__(self, ctx: StepContext) -> np.ndarray:
         arm, q = self.arm, ctx.q
@@ -151,7 +170,8 @@ class ConstraintFilter:
         hi = np.maximum(np.minimum(arm.upper - q, max_step), 0.0)
         dq = np.minimum(np.maximum(ctx.dq_task, lo), hi)
         rows, rhs, violated = _damper_rows(*self._arm_args, q, *self._pair_args, lo, hi,
-                                           self.aim, self.gain, dq, self._dist)
+                                           self.aim, self.gain, dq, self._dist,
+                                           self._self_band)
         hold_rows = self._hold_rows(ctx)
         if violated or hold_rows is not None:
             dq = self._solve_qp(ctx, rows, rhs, lo, hi, hold_rows)
