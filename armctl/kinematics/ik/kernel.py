@@ -105,7 +105,8 @@ def _solve_one(geo, tgt, prm, q0, path, q, ws):
             run(parents, lengths, lower, upper, tgt, prm, q0, path, 0, q, ws)
         return status, worst, k, k + 1
     if path.shape[0] > 0:
-        path[0, :] = keep
+        for j in range(n):
+            path[0, j] = keep[j]
     for j in range(n):
         q[j] = q_retry[j]
     return s2, w2, k + k2, k2 + 2

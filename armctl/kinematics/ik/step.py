@@ -12,7 +12,7 @@ Kim 2005, sec. 4):
    it descends; an accepted dls step sets the next λ from the gain ratio (Levenberg–Marquardt).
 A step filter (obstacle avoidance) runs between `propose` and the move, in `ik.loop.iterate`.
 
-Everything works in one flat scratch array `ws` (`work_size` floats) laid out by `views`, so a
+Everything works in one scratch array `ws` (of shape `work_size`) laid out by `views`, so a
 solve allocates nothing per iteration. The arm is passed as its parents/lengths/limits arrays
 (`arm_arrays`); a Jacobian row walks one parent chain (O(depth)), so an iteration costs
 O(n · rows), and the scratch is O(n · rows) too: no n×n array, with or without holds.
@@ -120,9 +120,10 @@ def task_rows(tgt):
     return m
 
 
-def work_size(n: int, m: int) -> int:
-    """Floats of scratch for n joints and m task rows (`views` lays them out)."""
-    return 12 * n + 6 * m + m * m + 3 * m * n + 3 * m * m + 2 * m + 2 * n
+def work_size(n: int, m: int) -> tuple[int, int]:
+    """The shape of the scratch for n joints and m task rows (`views` lays it out): 10m + 24
+    rows of max(n, m) floats, O(n·m)."""
+    return 10 * m + 24, max(n, m, 1)
 
 
 work_size_jit = njit(work_size)
@@ -130,36 +131,23 @@ work_size_jit = njit(work_size)
 
 @njit
 def views(ws, n, m):
-    o = 0
-    starts = ws[o:o + 2 * n].reshape((n, 2))
-    o += 2 * n
-    tips = ws[o:o + 2 * n].reshape((n, 2))
-    o += 2 * n
-    angles = ws[o:o + n]
-    o += n
-    jac = ws[o:o + m * n].reshape((m, n))
-    o += m * n
-    e = ws[o:o + m]  # the task error at the pose in starts/tips/angles
-    o += m
-    ec = ws[o:o + m]  # the clamped error the method aims at
-    o += m
-    e0 = ws[o:o + m]  # the error at q, kept while trial poses overwrite e
-    o += m
-    a = ws[o:o + m * m].reshape((m, m))
-    o += m * m
-    y = ws[o:o + m]
-    o += m
-    dq = ws[o:o + n]  # the method's step
-    o += n
-    q_try = ws[o:o + n]
-    o += n
-    free = ws[o:o + n]  # 1.0 free, 0.0 a joint at a limit the step pushes outward
-    o += n
-    taken = ws[o:o + n]  # the proposal: q_try − q, 0 when no step descends
-    o += n
-    order = ws[o:o + m]  # task rows, the held targets' first
-    o += m
-    pw = ws[o:]  # `_priority`'s scratch
+    """The scratch's parts, as row blocks of the 2-D ws (an (n, 2) part is a transposed 2×n
+    block): no reshape, whose error path would cost numba seconds to compile."""
+    starts = ws[0:2, :n].T
+    tips = ws[2:4, :n].T
+    angles = ws[4, :n]
+    dq = ws[5, :n]  # the method's step
+    q_try = ws[6, :n]
+    free = ws[7, :n]  # 1.0 free, 0.0 a joint at a limit the step pushes outward
+    taken = ws[8, :n]  # the proposal: q_try − q, 0 when no step descends
+    e = ws[9, :m]  # the task error at the pose in starts/tips/angles
+    ec = ws[10, :m]  # the clamped error the method aims at
+    e0 = ws[11, :m]  # the error at q, kept while trial poses overwrite e
+    y = ws[12, :m]
+    order = ws[13, :m]  # task rows, the held targets' first
+    jac = ws[19:19 + m, :n]
+    a = ws[19 + m:19 + 2 * m, :m]
+    pw = ws[19 + 2 * m:, :]  # `_priority`'s scratch: 8m + 5 rows
     return starts, tips, angles, jac, e, ec, e0, a, y, dq, q_try, free, taken, order, pw
 
 
@@ -323,32 +311,19 @@ def _priority(method, jac, free, ec, lam, alpha, a, y, dq, order, mh, pw):
     `order` lists the held rows first (mh of them), then the others."""
     m, n = jac.shape
     ms = m - mh
-    o = 0
-    jh = pw[o:o + mh * n].reshape((mh, n))
-    o += mh * n
-    js = pw[o:o + ms * n].reshape((ms, n))
-    o += ms * n
-    jt = pw[o:o + ms * n].reshape((ms, n))
-    o += ms * n
-    g = pw[o:o + mh * mh].reshape((mh, mh))
-    o += mh * mh
-    u = pw[o:o + mh * mh].reshape((mh, mh))
-    o += mh * mh
-    mm = pw[o:o + mh * mh].reshape((mh, mh))
-    o += mh * mh
-    pinv = pw[o:o + n * mh].reshape((n, mh))  # J_h⁺ (n×mh): O(n·m), not O(n²)
-    o += n * mh
-    sp = pw[o:o + ms * mh].reshape((ms, mh))  # J_s J_h⁺
-    o += ms * mh
-    rs = pw[o:o + ms]
-    o += ms
-    dqh = pw[o:o + n]
-    o += n
-    dqs = pw[o:o + n]
-    o += n
-    inv = pw[o:o + mh]
-    o += mh
-    hv = pw[o:o + mh]
+    jh = pw[0:mh, :n]
+    js = pw[mh:m, :n]
+    jt = pw[m:m + ms, :n]
+    pinv = pw[m + ms:2 * m, :n].T  # J_h⁺ (n×mh): O(n·m), not O(n²)
+    g = pw[2 * m:2 * m + mh, :mh]
+    u = pw[3 * m:3 * m + mh, :mh]
+    mm = pw[4 * m:4 * m + mh, :mh]
+    sp = pw[5 * m:5 * m + ms, :mh]  # J_s J_h⁺
+    rs = pw[6 * m, :ms]
+    inv = pw[6 * m + 1, :mh]
+    hv = pw[6 * m + 2, :mh]
+    dqh = pw[6 * m + 3, :n]
+    dqs = pw[6 * m + 4, :n]
     for r in range(mh):
         row = int(order[r])
         for j in range(n):
@@ -570,6 +545,14 @@ def damping_floor(prm, worst):
 
 
 @njit
+def _record(path, row, q):
+    """path[row] = q, element by element (a slice assignment's shape check costs numba a
+    second of compiling its error message)."""
+    for j in range(q.shape[0]):
+        path[row, j] = q[j]
+
+
+@njit
 def run(parents, lengths, lower, upper, tgt, prm, q0, path, row0, q, ws):
     """The loop, without a step filter: `propose` and move until reached, at rest or out of
     iterations. q (out) ends at the last iterate; path (if it has rows) gets every iterate
@@ -583,7 +566,7 @@ def run(parents, lengths, lower, upper, tgt, prm, q0, path, row0, q, ws):
     rest = prm[P_REST]
     record = path.shape[0] > 0
     if record:
-        path[row0, :] = q
+        _record(path, row0, q)
     status = 2
     k = 0
     while True:
@@ -602,7 +585,7 @@ def run(parents, lengths, lower, upper, tgt, prm, q0, path, row0, q, ws):
             settle(parents, lengths, tgt, prm, q, st, ws)
         k += 1
         if record:
-            path[row0 + k, :] = q
+            _record(path, row0 + k, q)
         if step < rest:
             status = 0 if st[S_WORST] <= tol else 1
             break
