@@ -4,6 +4,12 @@ Seeded random targets: reachable ones are tips of random poses inside the limits
 ones lie 5–100 % beyond the stretched arm, where the true distance left is |target| − reach.
 Single solves go through the public API (`armctl.solve(problem)`), timed per call; the batch
 mode times `armctl.solve_batch` over many targets for one arm.
+
+Peers, in the same run: roboticstoolbox's `ik_LM` (Levenberg–Marquardt in C++) on the same
+planar chains and targets when `roboticstoolbox-python` is installed (it is not a dependency);
+a plain numpy batch DLS (every row one iteration per vectorised step) against `solve_batch`;
+and one iteration of the control loop's constrained step (8 links, 4 circles), the step filter
+that runs the DAQP damper QP when a damper binds.
 """
 
 from __future__ import annotations
@@ -142,7 +148,161 @@ def batch_rows(count: int, seed: int, repeats: int = 15) -> list[dict[str, Any]]
     return rows
 
 
-def format_report(single: list[dict[str, Any]], batch: list[dict[str, Any]]) -> str:
+PEER_TARGETS = 100  # targets per arm for the roboticstoolbox comparison
+
+
+def _rtb_chain(arm: Arm) -> Any:
+    """The serial planar arm as roboticstoolbox's ETS (Rz, then tx by the link length), or None
+    when roboticstoolbox-python is not installed."""
+    try:
+        import roboticstoolbox as rtb
+    except ImportError:
+        return None
+    ets = rtb.ET.Rz()
+    for i, length in enumerate(arm.lengths):
+        if i:
+            ets = ets * rtb.ET.Rz()
+        ets = ets * rtb.ET.tx(float(length))
+    return ets
+
+
+def peer_rows(count: int, seed: int) -> list[dict[str, Any]]:
+    """armctl's single dls solve against roboticstoolbox's `ik_LM` on the same targets (x, y
+    only: mask [1, 1, 0, 0, 0, 0]), each timed per call; median µs and the ratio."""
+    rows = []
+    for n in LINK_COUNTS:
+        arm = bench_arm(n)
+        ets = _rtb_chain(arm)
+        near = reachable(arm, count, np.random.default_rng(seed + 200 + n))
+        problems = [Problem(arm, start_pose(n), (Target(n - 1, (float(x), float(y))),))
+                    for x, y in near]
+        res, t = _time_solves(problems)
+        row: dict[str, Any] = {"links": n, "armctl_median_us": float(np.median(t)),
+                               "armctl_reached_pct": 100.0 * float(np.mean(
+                                   [r.status == "reached" for r in res]))}
+        if ets is not None:
+            from spatialmath import SE3
+
+            q0 = np.array(start_pose(n))
+            mask = np.array([1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+            goals = [SE3(float(x), float(y), 0.0).A for x, y in near]
+            ets.ik_LM(goals[0], q0=q0, mask=mask, tol=1e-8)  # warm up
+            times, ok = [], []
+            for goal in goals:
+                t0 = time.perf_counter()
+                sol = ets.ik_LM(goal, q0=q0, mask=mask, tol=1e-8)
+                times.append(time.perf_counter() - t0)
+                tip = forward(arm, np.asarray(sol[0], dtype=float)).tips[-1]
+                ok.append(math.hypot(tip[0] - goal[0, 3], tip[1] - goal[1, 3]) <= 1e-4)
+            row["rtb_ik_LM_median_us"] = float(np.median(times)) * 1e6
+            row["rtb_reached_pct"] = 100.0 * float(np.mean(ok))
+            row["speedup"] = row["rtb_ik_LM_median_us"] / row["armctl_median_us"]
+        rows.append(row)
+    return rows
+
+
+def numpy_batch_dls(arm: Arm, xy: np.ndarray, q0: np.ndarray, settings: SolverSettings,
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The plain numpy batch: every row one DLS step (Buss 2004, eq. 11, λ = damping, error
+    clamped to D_max, step scaled to max_step, clipped to the limits) per vectorised
+    iteration until all rows are within tolerance or out of iterations: (q, error)."""
+    count = xy.shape[0]
+    q = np.tile(np.asarray(q0, dtype=float), (count, 1))
+    lam2 = settings.damping ** 2
+    err = np.full(count, np.inf)
+    for _ in range(settings.max_iterations):
+        angles = np.cumsum(q, axis=1)
+        px = arm.base[0] + np.cumsum(arm.lengths * np.cos(angles), axis=1)
+        py = arm.base[1] + np.cumsum(arm.lengths * np.sin(angles), axis=1)
+        e = xy - np.c_[px[:, -1], py[:, -1]]
+        err = np.hypot(e[:, 0], e[:, 1])
+        if np.all(err <= settings.tolerance):
+            break
+        e *= np.minimum(1.0, settings.max_error / np.maximum(err, 1e-300))[:, None]
+        sx = np.c_[np.full(count, arm.base[0]), px[:, :-1]]
+        sy = np.c_[np.full(count, arm.base[1]), py[:, :-1]]
+        jx, jy = -(py[:, -1:] - sy), px[:, -1:] - sx
+        a11 = (jx * jx).sum(1) + lam2
+        a12 = (jx * jy).sum(1)
+        a22 = (jy * jy).sum(1) + lam2
+        det = a11 * a22 - a12 * a12
+        y0 = (a22 * e[:, 0] - a12 * e[:, 1]) / det
+        y1 = (a11 * e[:, 1] - a12 * e[:, 0]) / det
+        dq = jx * y0[:, None] + jy * y1[:, None]
+        big = np.abs(dq).max(axis=1)
+        dq *= np.minimum(1.0, settings.max_step / np.maximum(big, 1e-300))[:, None]
+        q = np.clip(q + dq, arm.lower, arm.upper)
+    return q, err
+
+
+def numpy_batch_rows(count: int, seed: int, links: tuple[int, ...] = (3, 6),
+                     repeats: int = 3) -> list[dict[str, Any]]:
+    """`solve_batch` against `numpy_batch_dls` on the same targets: solves/s (median of
+    `repeats` calls each) and the ratio."""
+    rows = []
+    settings = SolverSettings()
+    for n in links:
+        arm = bench_arm(n)
+        xy = reachable(arm, count, np.random.default_rng(seed + 300 + n))
+        q0 = np.array(start_pose(n))
+        solve_batch(arm, xy[:16], q0)
+        ours, theirs = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            out = solve_batch(arm, xy, q0)
+            ours.append(count / (time.perf_counter() - t0))
+            t0 = time.perf_counter()
+            _, err = numpy_batch_dls(arm, xy, q0, settings)
+            theirs.append(count / (time.perf_counter() - t0))
+        rows.append({"links": n, "targets": count,
+                     "armctl_solves_per_s": float(np.median(ours)),
+                     "armctl_reached_pct": 100.0 * float(np.mean(out.status == "reached")),
+                     "numpy_solves_per_s": float(np.median(theirs)),
+                     "numpy_reached_pct": 100.0 * float(np.mean(err <= settings.tolerance)),
+                     "speedup": float(np.median(ours) / np.median(theirs))})
+    return rows
+
+
+def constraint_row(calls: int, seed: int) -> dict[str, Any]:
+    """One iteration of the control loop's constrained step (`avoidance.fast.ConstrainedStep`:
+    the compiled step, the damper rows, DAQP when a damper binds, the true-distance check) on
+    an 8-link chain among 4 circles, from random collision-free poses toward random targets."""
+    from armctl.kinematics.avoidance.fast import ConstrainedStep
+    from armctl.kinematics.clearance import clearance_at, geometry
+    from armctl.kinematics.obstacles import Circle
+
+    n = 8
+    arm = bench_arm(n)
+    obstacles = (Circle((0.15, 0.1), 0.03), Circle((-0.1, 0.15), 0.03),
+                 Circle((0.05, -0.2), 0.04), Circle((-0.2, -0.05), 0.03))
+    settings = replace(SolverSettings(margin=0.01), max_iterations=1)
+    geo = geometry(arm, obstacles)
+    step = ConstrainedStep(geo, settings)
+    rng = np.random.default_rng(seed)
+    lo, hi = np.maximum(arm.lower, -math.pi), np.minimum(arm.upper, math.pi)
+    cases = []
+    while len(cases) < calls:
+        q = rng.uniform(lo, hi)
+        if clearance_at(geo, q) > settings.margin:
+            goal = reachable(arm, 1, rng)[0]
+            cases.append((q, (Target(n - 1, (float(goal[0]), float(goal[1]))),)))
+    step(*cases[0])  # warm up
+    solves = step.filt.qp_solves
+    times = []
+    for q, targets in cases:
+        t0 = time.perf_counter()
+        step(q, targets)
+        times.append(time.perf_counter() - t0)
+    return {"links": n, "circles": len(obstacles), "calls": calls,
+            "median_us": float(np.median(times)) * 1e6,
+            "p95_us": float(np.percentile(times, 95)) * 1e6,
+            "qp_pct": 100.0 * (step.filt.qp_solves - solves) / calls}
+
+
+def format_report(single: list[dict[str, Any]], batch: list[dict[str, Any]],
+                  peers: list[dict[str, Any]] | None = None,
+                  numpy_batch: list[dict[str, Any]] | None = None,
+                  constraint: dict[str, Any] | None = None) -> str:
     head = (f"{'links':>5}  {'method':<9}  {'reached':>7}  {'median':>9}  {'p95':>9}  "
             f"{'iters':>5}  {'unreach ok':>10}  {'median':>9}  {'p95':>9}")
     lines = ["single solves (armctl.solve, one problem per call; times in µs)", head]
@@ -157,6 +317,27 @@ def format_report(single: list[dict[str, Any]], batch: list[dict[str, Any]]) -> 
     for r in batch:
         lines.append(f"{r['links']:>5}  {r['targets']:>7}  {r['solves_per_s']:>12,.0f}  "
                      f"{r['reached_pct']:>6.1f}%")
+    if peers:
+        lines += ["", "single dls solve vs roboticstoolbox ik_LM (same targets; µs, median)"]
+        for r in peers:
+            if "rtb_ik_LM_median_us" in r:
+                lines.append(f"{r['links']:>5}  armctl {r['armctl_median_us']:>8.1f}  "
+                             f"ik_LM {r['rtb_ik_LM_median_us']:>8.1f} "
+                             f"({r['rtb_reached_pct']:.0f}% reached)  {r['speedup']:>5.1f}x")
+            else:
+                lines.append(f"{r['links']:>5}  armctl {r['armctl_median_us']:>8.1f}  "
+                             "ik_LM: roboticstoolbox-python is not installed")
+    if numpy_batch:
+        lines += ["", "batch vs plain numpy batch DLS (solves/s)"]
+        for r in numpy_batch:
+            lines.append(f"{r['links']:>5}  armctl {r['armctl_solves_per_s']:>12,.0f}  numpy "
+                         f"{r['numpy_solves_per_s']:>10,.0f} ({r['numpy_reached_pct']:.0f}% "
+                         f"reached)  {r['speedup']:>5.1f}x")
+    if constraint:
+        c = constraint
+        lines += ["", f"one constrained step ({c['links']} links, {c['circles']} circles; "
+                  f"the QP in {c['qp_pct']:.0f}% of calls): median {c['median_us']:.1f} µs, "
+                  f"p95 {c['p95_us']:.1f} µs"]
     return "\n".join(lines)
 
 
@@ -167,8 +348,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--targets and --batch must be at least 1")
     single = single_rows(args.targets, args.seed)
     batch = batch_rows(args.batch, args.seed)
+    peers = peer_rows(min(args.targets, PEER_TARGETS), args.seed)
+    numpy_batch = numpy_batch_rows(args.batch, args.seed)
+    constraint = constraint_row(max(50, args.targets), args.seed)
     if args.json:
-        print(json.dumps({"single": single, "batch": batch}))
+        print(json.dumps({"single": single, "batch": batch, "peers": peers,
+                          "numpy_batch": numpy_batch, "constraint_step": constraint}))
     else:
-        print(format_report(single, batch))
+        print(format_report(single, batch, peers, numpy_batch, constraint))
     return 0

@@ -21,6 +21,10 @@ def test_bench_ik_json_has_a_row_per_arm_and_method(capsys: pytest.CaptureFixtur
             assert r["reached_pct"] == 100.0 and r["unreachable_ok_pct"] == 100.0
     assert [b["links"] for b in report["batch"]] == list(LINK_COUNTS)
     assert all(b["reached_pct"] == 100.0 and b["solves_per_s"] > 0 for b in report["batch"])
+    assert [p["links"] for p in report["peers"]] == list(LINK_COUNTS)
+    assert [b["links"] for b in report["numpy_batch"]] == [3, 6]
+    assert all(b["armctl_reached_pct"] == 100.0 for b in report["numpy_batch"])
+    assert report["constraint_step"]["links"] == 8 and report["constraint_step"]["calls"] >= 50
 
 
 def test_bench_ik_rejects_empty_runs(capsys: pytest.CaptureFixture[str]) -> None:

@@ -112,7 +112,7 @@ def supports(settings: SolverSettings) -> bool:
     return settings.method in METHODS
 
 
-@njit
+@njit(inline="always")
 def task_rows(tgt):
     m = 0
     for k in range(tgt.shape[0]):
@@ -129,7 +129,7 @@ def work_size(n: int, m: int) -> tuple[int, int]:
 work_size_jit = njit(work_size)
 
 
-@njit
+@njit(inline="always")
 def views(ws, n, m):
     """The scratch's parts, as row blocks of the 2-D ws (an (n, 2) part is a transposed 2×n
     block): no reshape, whose error path would cost numba seconds to compile."""
@@ -220,6 +220,21 @@ def _method(method, jac, free, e, lam, alpha, a, y, dq):
     """dq = Jᵀ(JJᵀ+λ²I)⁻¹e (dls, Buss 2004 eq. 11) or α Jᵀe (transpose, eqs. 6–7, Buss's α
     when alpha is NaN), over the free columns."""
     m, n = jac.shape
+    if method == 0 and m == 2:  # one position target: the 2×2 system in closed form
+        a11 = lam * lam
+        a12 = 0.0
+        a22 = lam * lam
+        for j in range(n):
+            if free[j] != 0.0:
+                a11 += jac[0, j] * jac[0, j]
+                a12 += jac[0, j] * jac[1, j]
+                a22 += jac[1, j] * jac[1, j]
+        det = a11 * a22 - a12 * a12
+        y0 = (a22 * e[0] - a12 * e[1]) / det
+        y1 = (a11 * e[1] - a12 * e[0]) / det
+        for j in range(n):
+            dq[j] = (jac[0, j] * y0 + jac[1, j] * y1) if free[j] != 0.0 else 0.0
+        return
     if method == 0:
         for r in range(m):
             for c in range(r + 1):
