@@ -55,6 +55,16 @@ _EQUALITY = 5  # DAQP's constraint sense for an equality row
 
 
 @njit
+def _step_box(q, lower, upper, max_step, dq_task, lo, hi, dq):
+    """The box a step may move in (the joint limits and max_step), and the task step clipped
+    to it."""
+    for j in range(q.shape[0]):
+        lo[j] = min(max(lower[j] - q[j], -max_step), 0.0)
+        hi[j] = max(min(upper[j] - q[j], max_step), 0.0)
+        dq[j] = min(max(dq_task[j], lo[j]), hi[j])
+
+
+@njit
 def _damper_rows(parents, lengths, base, radii, q, kinds, shapes, pair_link, pair_other,
                  pair_obstacle, pair_end, lo, hi, aim, gain, dq, dist, self_band):
     """Every pair's gap (into dist; for a self pair far from touching, a lower bound of it, which
@@ -165,10 +175,8 @@ class ConstraintFilter:
 
     def __call__(self, ctx: StepContext) -> np.ndarray:
         arm, q = self.arm, ctx.q
-        max_step = ctx.settings.max_step
-        lo = np.minimum(np.maximum(arm.lower - q, -max_step), 0.0)
-        hi = np.maximum(np.minimum(arm.upper - q, max_step), 0.0)
-        dq = np.minimum(np.maximum(ctx.dq_task, lo), hi)
+        lo, hi, dq = np.empty(arm.n), np.empty(arm.n), np.empty(arm.n)
+        _step_box(q, arm.lower, arm.upper, ctx.settings.max_step, ctx.dq_task, lo, hi, dq)
         rows, rhs, violated = _damper_rows(*self._arm_args, q, *self._pair_args, lo, hi,
                                            self.aim, self.gain, dq, self._dist,
                                            self._self_band)

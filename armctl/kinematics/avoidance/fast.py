@@ -16,7 +16,7 @@ import numpy as np
 from armctl.kinematics.avoidance.constraint import ConstraintFilter
 from armctl.kinematics.clearance import Geometry
 from armctl.kinematics.ik import step
-from armctl.kinematics.ik.loop import IKRun, iterate
+from armctl.kinematics.ik.loop import Engine, IKRun, iterate
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import Target
 
@@ -49,6 +49,13 @@ class ConstrainedStep:
         self.geo = geo
         self.settings = settings
         self.filt = ConstraintFilter(geo, settings)
+        self._engine: Engine | None = None  # the compiled step's packed targets and scratch
 
     def __call__(self, q0: np.ndarray, targets: Sequence[Target]) -> np.ndarray:
-        return iterate(self.geo.arm, q0, targets, self.settings, self.filt).q
+        arm, targets = self.geo.arm, tuple(targets)
+        engine = None
+        if step.supports(self.settings) and all(t.position is not None for t in targets):
+            if self._engine is None or self._engine.targets != targets:
+                self._engine = Engine(arm, targets, self.settings)
+            engine = self._engine
+        return iterate(arm, q0, targets, self.settings, self.filt, engine=engine).q

@@ -230,25 +230,32 @@ def _apply_filter(arm: Arm, ctx: StepContext, step_filter: StepFilter) -> np.nda
     return arm.clamp(ctx.q + scale_step(dq, ctx.settings.max_step))
 
 
-class _Compiled:
-    """One solve in the compiled step (`ik.step`): `begin` at q0, then `propose` and `settle`
-    on one scratch array, whose views (the pose, the Jacobian, the clamped error, the trial
-    and the proposal) this reads without copying."""
+class Engine:
+    """One arm, targets and settings in the compiled step (`ik.step`): `start` (its `begin`) at
+    a q0, then `propose` and `settle` on one scratch array, whose row blocks (the pose, the
+    Jacobian, the clamped error, the trial and the proposal) this reads without copying. A
+    caller that solves the same targets again (the control loop, every cycle) keeps one."""
 
-    def __init__(self, arm: Arm, q0: np.ndarray, targets: tuple[Target, ...],
-                 settings: SolverSettings) -> None:
+    def __init__(self, arm: Arm, targets: tuple[Target, ...], settings: SolverSettings) -> None:
+        self.targets = targets
         self.arrays = step.arm_arrays(arm)
         self.tgt = step.pack_targets(targets)
         self.prm = step.params(arm.base, settings)
-        m = sum(t.rows for t in targets)
-        self.ws = np.empty(step.work_size(arm.n, m))
+        n, m = arm.n, sum(t.rows for t in targets)
+        ws = self.ws = np.empty(step.work_size(n, m))
         self.st = np.empty(step.N_STATE)
-        self.q = np.empty(arm.n)
+        self.q = np.empty(n)
+        self.held = 0
+        self.starts = ws[step.R_STARTS:step.R_STARTS + 2, :n].T
+        self.tips = ws[step.R_TIPS:step.R_TIPS + 2, :n].T
+        self.angles = ws[step.R_ANGLES, :n]
+        self.q_try, self.taken = ws[step.R_QTRY, :n], ws[step.R_TAKEN, :n]
+        self.ec = ws[step.R_EC, :m]
+        self.jac = ws[step.R_JAC:step.R_JAC + m, :n]
+
+    def start(self, q0: np.ndarray) -> None:
         self.held = step.begin(*self.arrays, self.tgt, self.prm,
                                np.ascontiguousarray(q0, dtype=float), self.q, self.st, self.ws)
-        v = step.views(self.ws, arm.n, m)
-        self.starts, self.tips, self.angles, self.jac, self.ec = v[0], v[1], v[2], v[3], v[5]
-        self.q_try, self.taken = v[10], v[12]
 
     @property
     def worst(self) -> float:
@@ -291,7 +298,8 @@ def ik_step(arm: Arm, q: np.ndarray, targets: Sequence[Target], settings: Solver
     targets = resolve_holds(arm, q, targets)
     lam = max(settings.damping, MIN_DAMPING)
     if _use_compiled(settings, compiled):
-        eng = _Compiled(arm, q, targets, settings)
+        eng = Engine(arm, targets, settings)
+        eng.start(q)
         pose = eng.pose() if step_filter is not None else None
         moved = eng.propose(q, lam)
         if step_filter is None:
@@ -314,13 +322,15 @@ def ik_step(arm: Arm, q: np.ndarray, targets: Sequence[Target], settings: Solver
 def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: SolverSettings,
             step_filter: StepFilter | None = None,
             on_iterate: Callable[[int, np.ndarray], None] | None = None,
-            record_path: bool = False, compiled: bool | None = None) -> IKRun:
+            record_path: bool = False, compiled: bool | None = None,
+            engine: Engine | None = None) -> IKRun:
     """Iterate from `q0` (clipped to the limits) until reached, at rest or out of iterations.
 
     Hold targets keep their tips where they are at `q0`. `on_iterate(k, q)` sees every iterate,
     k = 0 for the start. dls and transpose take the compiled step (`ik.step`; without a filter
     or callback the whole loop is one compiled call, `step.run`); `compiled=False` runs the
-    numpy oracle of the same step, which pinv and sdls always use.
+    numpy oracle of the same step, which pinv and sdls always use. `engine` (an `Engine` for
+    these targets and settings) saves building one per call.
     """
     q = arm.clamp(np.asarray(q0, dtype=float))
     targets = resolve_holds(arm, q, targets)
@@ -328,7 +338,7 @@ def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: Solve
         if step_filter is None and on_iterate is None:
             return _run(arm, q, targets, settings, record_path)
         return _iterate_compiled(arm, q, targets, settings, step_filter, on_iterate,
-                                 record_path)
+                                 record_path, engine)
     return _iterate_reference(arm, q, targets, settings, step_filter, on_iterate, record_path)
 
 
@@ -349,9 +359,11 @@ def _run(arm: Arm, q: np.ndarray, targets: tuple[Target, ...], settings: SolverS
 def _iterate_compiled(arm: Arm, q: np.ndarray, targets: tuple[Target, ...],
                       settings: SolverSettings, step_filter: StepFilter | None,
                       on_iterate: Callable[[int, np.ndarray], None] | None,
-                      record_path: bool) -> IKRun:
+                      record_path: bool, eng: Engine | None = None) -> IKRun:
     """The loop in Python around the compiled step, for a step filter or a callback."""
-    eng = _Compiled(arm, q, targets, settings)
+    if eng is None or eng.targets != targets:
+        eng = Engine(arm, targets, settings)
+    eng.start(q)
     q = eng.q.copy()
     path = [q] if record_path else None
     if on_iterate is not None:

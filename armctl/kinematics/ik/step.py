@@ -129,25 +129,32 @@ def work_size(n: int, m: int) -> tuple[int, int]:
 work_size_jit = njit(work_size)
 
 
+# rows of the scratch (`views`): starts and tips are 2×n blocks, the rest one row each, then
+# the Jacobian (m rows), JJᵀ + λ²I (m rows) and `_priority`'s 8m + 5 rows
+(R_STARTS, R_TIPS, R_ANGLES, R_DQ, R_QTRY, R_FREE, R_TAKEN, R_E, R_EC, R_E0, R_Y,
+ R_ORDER) = (0, 2, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13)
+R_JAC = 19
+
+
 @njit(inline="always")
 def views(ws, n, m):
     """The scratch's parts, as row blocks of the 2-D ws (an (n, 2) part is a transposed 2×n
     block): no reshape, whose error path would cost numba seconds to compile."""
-    starts = ws[0:2, :n].T
-    tips = ws[2:4, :n].T
-    angles = ws[4, :n]
-    dq = ws[5, :n]  # the method's step
-    q_try = ws[6, :n]
-    free = ws[7, :n]  # 1.0 free, 0.0 a joint at a limit the step pushes outward
-    taken = ws[8, :n]  # the proposal: q_try − q, 0 when no step descends
-    e = ws[9, :m]  # the task error at the pose in starts/tips/angles
-    ec = ws[10, :m]  # the clamped error the method aims at
-    e0 = ws[11, :m]  # the error at q, kept while trial poses overwrite e
-    y = ws[12, :m]
-    order = ws[13, :m]  # task rows, the held targets' first
-    jac = ws[19:19 + m, :n]
-    a = ws[19 + m:19 + 2 * m, :m]
-    pw = ws[19 + 2 * m:, :]  # `_priority`'s scratch: 8m + 5 rows
+    starts = ws[R_STARTS:R_STARTS + 2, :n].T
+    tips = ws[R_TIPS:R_TIPS + 2, :n].T
+    angles = ws[R_ANGLES, :n]
+    dq = ws[R_DQ, :n]  # the method's step
+    q_try = ws[R_QTRY, :n]
+    free = ws[R_FREE, :n]  # 1.0 free, 0.0 a joint at a limit the step pushes outward
+    taken = ws[R_TAKEN, :n]  # the proposal: q_try − q, 0 when no step descends
+    e = ws[R_E, :m]  # the task error at the pose in starts/tips/angles
+    ec = ws[R_EC, :m]  # the clamped error the method aims at
+    e0 = ws[R_E0, :m]  # the error at q, kept while trial poses overwrite e
+    y = ws[R_Y, :m]
+    order = ws[R_ORDER, :m]  # task rows, the held targets' first
+    jac = ws[R_JAC:R_JAC + m, :n]
+    a = ws[R_JAC + m:R_JAC + 2 * m, :m]
+    pw = ws[R_JAC + 2 * m:, :]  # `_priority`'s scratch: 8m + 5 rows
     return starts, tips, angles, jac, e, ec, e0, a, y, dq, q_try, free, taken, order, pw
 
 
