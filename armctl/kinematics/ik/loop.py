@@ -262,6 +262,7 @@ class Engine:
         return float(self.st[step.S_WORST])
 
     def pose(self) -> Pose:
+        """A copy of the pose in the scratch (the next `propose` overwrites it)."""
         return Pose(self.starts.copy(), self.tips.copy(), self.angles.copy())
 
     def propose(self, q: np.ndarray, floor: float) -> bool:
@@ -278,12 +279,69 @@ class Engine:
                            arm, targets)
 
 
+class Reference:
+    """The numpy oracle of `Engine`, with the same interface (`start`, `propose`, `settle`, the
+    pose, Jacobian, clamped error, trial and proposal of the last `propose`): the tests compare
+    the two iterate for iterate, and pinv and sdls run on it."""
+
+    def __init__(self, arm: Arm, targets: tuple[Target, ...], settings: SolverSettings) -> None:
+        self.arm, self.targets, self.settings = arm, targets, settings
+        self.split = split_task(targets)
+
+    def start(self, q0: np.ndarray) -> None:
+        self.q = self.arm.clamp(np.asarray(q0, dtype=float))
+        self.lam = max(self.settings.damping, MIN_DAMPING)
+        self.settle(self.q)
+
+    @property
+    def worst(self) -> float:
+        return self._worst
+
+    def pose(self) -> Pose:
+        """The pose at the current q (a new one replaces it, none is written in place)."""
+        return self._pose
+
+    def propose(self, q: np.ndarray, floor: float) -> bool:
+        self.jac = task_jacobian(self.arm, self._pose, self.targets)
+        self.ec = clamp_error(self._e, self.targets, self.settings.max_error,
+                              self.settings.gamma_max)
+        prop = _propose(self.arm, q, self._cost, self.jac, self.ec, self._e, self.targets,
+                        self.settings, self.lam, self.split, floor)
+        self.lam, self.taken, self.q_try = prop.damping, prop.dq, prop.q
+        moved = prop.q is not q
+        if moved:
+            self._take(prop.pose)
+        return moved
+
+    def settle(self, q: np.ndarray) -> None:
+        self._take(forward(self.arm, q))
+
+    def _take(self, pose: Pose) -> None:
+        self._pose = pose
+        self._e = task_error(pose, self.targets)
+        self._cost = _cost(pose, self.targets, self.split, self._e)
+        self._worst = float(np.max(target_errors(pose, self.targets))) if self.targets else 0.0
+
+    def context(self, q: np.ndarray, pose: Pose, arm: Arm, targets: tuple[Target, ...],
+                settings: SolverSettings) -> StepContext:
+        return StepContext(q, pose, self.jac, self.ec, self.taken, settings, arm, targets)
+
+
 def _use_compiled(settings: SolverSettings, compiled: bool | None) -> bool:
     if compiled is None:
         return step.supports(settings)
     if compiled and not step.supports(settings):
         raise ValueError(f"the compiled step has no method {settings.method!r}")
     return compiled
+
+
+def _stepper(arm: Arm, targets: tuple[Target, ...], settings: SolverSettings,
+             compiled: bool | None, engine: Engine | None = None) -> Engine | Reference:
+    if not _use_compiled(settings, compiled):
+        return Reference(arm, targets, settings)
+    if engine is not None and engine.targets == targets:
+        return engine
+    return Engine(arm, targets, settings)
 
 
 def ik_step(arm: Arm, q: np.ndarray, targets: Sequence[Target], settings: SolverSettings,
@@ -296,27 +354,14 @@ def ik_step(arm: Arm, q: np.ndarray, targets: Sequence[Target], settings: Solver
     """
     q = arm.clamp(np.asarray(q, dtype=float))
     targets = resolve_holds(arm, q, targets)
-    lam = max(settings.damping, MIN_DAMPING)
-    if _use_compiled(settings, compiled):
-        eng = Engine(arm, targets, settings)
-        eng.start(q)
-        pose = eng.pose() if step_filter is not None else None
-        moved = eng.propose(q, lam)
-        if step_filter is None:
-            return eng.q_try.copy() if moved else q
-        assert pose is not None
-        return _apply_filter(arm, eng.context(q, pose, arm, targets, settings), step_filter)
-    pose = forward(arm, q)
-    e_full = task_error(pose, targets)
-    jac = task_jacobian(arm, pose, targets)
-    e = clamp_error(e_full, targets, settings.max_error, settings.gamma_max)
-    split = split_task(targets)
-    prop = _propose(arm, q, _cost(pose, targets, split, e_full), jac, e, e_full, targets,
-                    settings, lam, split, lam)
+    eng = _stepper(arm, targets, settings, compiled)
+    eng.start(q)
+    pose = eng.pose() if step_filter is not None else None  # the pose at q, kept
+    moved = eng.propose(q, max(settings.damping, MIN_DAMPING))
     if step_filter is None:
-        return prop.q
-    ctx = StepContext(q, pose, jac, e, prop.dq, settings, arm, targets)
-    return _apply_filter(arm, ctx, step_filter)
+        return eng.q_try.copy() if moved else q
+    assert pose is not None
+    return _apply_filter(arm, eng.context(q, pose, arm, targets, settings), step_filter)
 
 
 def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: SolverSettings,
@@ -329,40 +374,14 @@ def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: Solve
     Hold targets keep their tips where they are at `q0`. `on_iterate(k, q)` sees every iterate,
     k = 0 for the start. dls and transpose take the compiled step (`ik.step`; without a filter
     or callback the whole loop is one compiled call, `step.run`); `compiled=False` runs the
-    numpy oracle of the same step, which pinv and sdls always use. `engine` (an `Engine` for
-    these targets and settings) saves building one per call.
+    numpy oracle of the same step (`Reference`), which pinv and sdls always use. `engine` (an
+    `Engine` for these targets and settings) saves building one per call.
     """
     q = arm.clamp(np.asarray(q0, dtype=float))
     targets = resolve_holds(arm, q, targets)
-    if _use_compiled(settings, compiled):
-        if step_filter is None and on_iterate is None:
-            return _run(arm, q, targets, settings, record_path)
-        return _iterate_compiled(arm, q, targets, settings, step_filter, on_iterate,
-                                 record_path, engine)
-    return _iterate_reference(arm, q, targets, settings, step_filter, on_iterate, record_path)
-
-
-def _run(arm: Arm, q: np.ndarray, targets: tuple[Target, ...], settings: SolverSettings,
-         record_path: bool) -> IKRun:
-    """The whole loop in one compiled call."""
-    eng_tgt = step.pack_targets(targets)
-    n = arm.n
-    path = np.empty((settings.max_iterations + 1 if record_path else 0, n))
-    q_out = np.empty(n)
-    ws = np.empty(step.work_size(n, sum(t.rows for t in targets)))
-    code, worst, k = step.run(*step.arm_arrays(arm), eng_tgt, step.params(arm.base, settings),
-                              np.ascontiguousarray(q), path, 0, q_out, ws)
-    return IKRun(step.STATUS_NAMES[code], q_out, float(worst), k,
-                 path[:k + 1].copy() if record_path else None)
-
-
-def _iterate_compiled(arm: Arm, q: np.ndarray, targets: tuple[Target, ...],
-                      settings: SolverSettings, step_filter: StepFilter | None,
-                      on_iterate: Callable[[int, np.ndarray], None] | None,
-                      record_path: bool, eng: Engine | None = None) -> IKRun:
-    """The loop in Python around the compiled step, for a step filter or a callback."""
-    if eng is None or eng.targets != targets:
-        eng = Engine(arm, targets, settings)
+    if step_filter is None and on_iterate is None and _use_compiled(settings, compiled):
+        return _run(arm, q, targets, settings, record_path)
+    eng = _stepper(arm, targets, settings, compiled, engine)
     eng.start(q)
     q = eng.q.copy()
     path = [q] if record_path else None
@@ -376,7 +395,7 @@ def _iterate_compiled(arm: Arm, q: np.ndarray, targets: tuple[Target, ...],
             break
         if k >= settings.max_iterations:
             break
-        pose = eng.pose() if step_filter is not None else None
+        pose = eng.pose() if step_filter is not None else None  # the pose at q, kept
         moved = eng.propose(q, damping_floor(settings, eng.worst))
         if step_filter is not None:
             assert pose is not None
@@ -401,51 +420,15 @@ def _iterate_compiled(arm: Arm, q: np.ndarray, targets: tuple[Target, ...],
     return IKRun(status, q, eng.worst, k, np.array(path) if path is not None else None)
 
 
-def _iterate_reference(arm: Arm, q: np.ndarray, targets: tuple[Target, ...],
-                       settings: SolverSettings, step_filter: StepFilter | None,
-                       on_iterate: Callable[[int, np.ndarray], None] | None,
-                       record_path: bool) -> IKRun:
-    """The numpy oracle's loop (and pinv's and sdls's)."""
-    split = split_task(targets)
-    tol = settings.tolerance
-    pose = forward(arm, q)
-    e_full = task_error(pose, targets)
-    cost = _cost(pose, targets, split, e_full)
-    worst = float(np.max(target_errors(pose, targets))) if targets else 0.0
-    lam = max(settings.damping, MIN_DAMPING)
-    path = [q] if record_path else None
-    if on_iterate is not None:
-        on_iterate(0, q)
-    status = "stalled"
-    k = 0
-    while True:
-        if worst <= tol:
-            status = "reached"
-            break
-        if k >= settings.max_iterations:
-            break
-        jac = task_jacobian(arm, pose, targets)
-        e = clamp_error(e_full, targets, settings.max_error, settings.gamma_max)
-        prop = _propose(arm, q, cost, jac, e, e_full, targets, settings, lam, split,
-                        damping_floor(settings, worst))
-        lam = prop.damping
-        if step_filter is None:
-            q_next, pose = prop.q, prop.pose
-        else:
-            ctx = StepContext(q, pose, jac, e, prop.dq, settings, arm, targets)
-            q_next = _apply_filter(arm, ctx, step_filter)
-            pose = forward(arm, q_next)
-        step_size = float(np.max(np.abs(q_next - q)))
-        q = q_next
-        k += 1
-        e_full = task_error(pose, targets)
-        cost = _cost(pose, targets, split, e_full)
-        worst = float(np.max(target_errors(pose, targets)))
-        if path is not None:
-            path.append(q)
-        if on_iterate is not None:
-            on_iterate(k, q)
-        if step_size < settings.rest_step:
-            status = "reached" if worst <= tol else "unreachable"
-            break
-    return IKRun(status, q, worst, k, np.array(path) if path is not None else None)
+def _run(arm: Arm, q: np.ndarray, targets: tuple[Target, ...], settings: SolverSettings,
+         record_path: bool) -> IKRun:
+    """The whole loop in one compiled call."""
+    n = arm.n
+    path = np.empty((settings.max_iterations + 1 if record_path else 0, n))
+    q_out = np.empty(n)
+    ws = np.empty(step.work_size(n, sum(t.rows for t in targets)))
+    code, worst, k = step.run(*step.arm_arrays(arm), step.pack_targets(targets),
+                              step.params(arm.base, settings), np.ascontiguousarray(q), path, 0,
+                              q_out, ws)
+    return IKRun(step.STATUS_NAMES[code], q_out, float(worst), k,
+                 path[:k + 1].copy() if record_path else None)

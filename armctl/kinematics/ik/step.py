@@ -223,6 +223,18 @@ def _clamp(tgt, e, ec, max_error, max_angle):
 
 
 @njit
+def _jt_times(jac, free, v, out):
+    """out = Jᵀv over the free columns (0 for the others)."""
+    m, n = jac.shape
+    for j in range(n):
+        s = 0.0
+        if free[j] != 0.0:
+            for r in range(m):
+                s += jac[r, j] * v[r]
+        out[j] = s
+
+
+@njit
 def _method(method, jac, free, e, lam, alpha, a, y, dq):
     """dq = Jᵀ(JJᵀ+λ²I)⁻¹e (dls, Buss 2004 eq. 11) or α Jᵀe (transpose, eqs. 6–7, Buss's α
     when alpha is NaN), over the free columns."""
@@ -253,19 +265,9 @@ def _method(method, jac, free, e, lam, alpha, a, y, dq):
             a[r, r] += lam * lam
             y[r] = e[r]
         cholesky_solve(a, y, m)
-        for j in range(n):
-            s = 0.0
-            if free[j] != 0.0:
-                for r in range(m):
-                    s += jac[r, j] * y[r]
-            dq[j] = s
+        _jt_times(jac, free, y, dq)
         return
-    for j in range(n):
-        s = 0.0
-        if free[j] != 0.0:
-            for r in range(m):
-                s += jac[r, j] * e[r]
-        dq[j] = s
+    _jt_times(jac, free, e, dq)
     step = alpha
     if math.isnan(step):
         num = 0.0
