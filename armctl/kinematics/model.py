@@ -9,8 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
-from functools import cached_property
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -38,10 +37,21 @@ class Link:
 
 @dataclass(frozen=True)
 class Arm:
-    """A fixed-base planar arm; the arrays below are derived once and cached."""
+    """A fixed-base planar arm. The arrays below are derived once, in `__post_init__`, as fields
+    of their own (not compared, not in repr): data of the arm, not caches written later."""
 
     links: tuple[Link, ...]
     base: tuple[float, float] = (0.0, 0.0)
+    names: tuple[str, ...] = field(init=False, repr=False, compare=False)
+    parents: np.ndarray = field(init=False, repr=False, compare=False)
+    lengths: np.ndarray = field(init=False, repr=False, compare=False)
+    lower: np.ndarray = field(init=False, repr=False, compare=False)
+    upper: np.ndarray = field(init=False, repr=False, compare=False)
+    radii: np.ndarray = field(init=False, repr=False, compare=False)
+    base_xy: np.ndarray = field(init=False, repr=False, compare=False)
+    # how far each link's tip can be from the base: its chain's lengths, fully stretched
+    link_reach: tuple[float, ...] = field(init=False, repr=False, compare=False)
+    is_serial: bool = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not self.links:
@@ -66,6 +76,23 @@ class Arm:
                 raise InputError(f"link {link.name!r}: limits need lower <= upper")
         if not all(math.isfinite(c) for c in self.base):
             raise InputError("the base must be two finite numbers [x, y]")
+        links = self.links
+        derived = {
+            "names": tuple(link.name for link in links),
+            "parents": np.array([link.parent for link in links], dtype=np.int64),
+            "lengths": np.array([link.length for link in links]),
+            "lower": np.array([link.lower for link in links]),
+            "upper": np.array([link.upper for link in links]),
+            "radii": np.array([link.radius for link in links]),
+            "base_xy": np.array(self.base, dtype=float),
+        }
+        reach: list[float] = []
+        for link in links:  # root first, as numeric.chain_length sums
+            reach.append((reach[link.parent] if link.parent != BASE else 0.0) + link.length)
+        derived["link_reach"] = tuple(reach)
+        derived["is_serial"] = all(link.parent == i - 1 for i, link in enumerate(links))
+        for name, value in derived.items():
+            object.__setattr__(self, name, value)
 
     @classmethod
     def serial(
@@ -90,10 +117,6 @@ class Arm:
     def n(self) -> int:
         return len(self.links)
 
-    @cached_property
-    def names(self) -> tuple[str, ...]:
-        return tuple(link.name for link in self.links)
-
     def index(self, name: str) -> int:
         """The index of the link called `name`; an InputError listing the names otherwise."""
         try:
@@ -102,30 +125,6 @@ class Arm:
             raise InputError(
                 f"no link named {name!r}; the arm's links are {', '.join(self.names)}"
             ) from None
-
-    @cached_property
-    def parents(self) -> np.ndarray:
-        return np.array([link.parent for link in self.links], dtype=np.int64)
-
-    @cached_property
-    def lengths(self) -> np.ndarray:
-        return np.array([link.length for link in self.links])
-
-    @cached_property
-    def lower(self) -> np.ndarray:
-        return np.array([link.lower for link in self.links])
-
-    @cached_property
-    def upper(self) -> np.ndarray:
-        return np.array([link.upper for link in self.links])
-
-    @cached_property
-    def radii(self) -> np.ndarray:
-        return np.array([link.radius for link in self.links])
-
-    @cached_property
-    def base_xy(self) -> np.ndarray:
-        return np.array(self.base, dtype=float)
 
     def chain(self, link: int) -> np.ndarray:
         """The joints that move `link`: itself and its ancestors, root first (O(depth))."""
@@ -136,7 +135,7 @@ class Arm:
             j = self.links[j].parent
         return np.array(out[::-1], dtype=np.int64)
 
-    @cached_property
+    @property
     def ancestors(self) -> np.ndarray:
         """``ancestors[i, j]`` is True when joint j moves link i (j is i or an ancestor of i).
         An n×n matrix: the kinematics walks `chain` instead; this is for callers that want
@@ -148,19 +147,7 @@ class Arm:
             anc[i, i] = True
         return anc
 
-    @cached_property
-    def is_serial(self) -> bool:
-        return bool(np.all(self.parents == np.arange(-1, self.n - 1)))
-
-    @cached_property
-    def link_reach(self) -> tuple[float, ...]:
-        """How far each link's tip can be from the base: its chain's lengths, fully stretched."""
-        reach: list[float] = []
-        for link in self.links:  # root first, as numeric.chain_length sums
-            reach.append((reach[link.parent] if link.parent != BASE else 0.0) + link.length)
-        return tuple(reach)
-
-    @cached_property
+    @property
     def reach(self) -> float:
         """The longest distance from the base to any link tip when fully stretched."""
         return max(self.link_reach)
