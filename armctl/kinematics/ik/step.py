@@ -136,7 +136,7 @@ work_size_jit = njit(work_size)
 R_JAC = 19
 
 
-@njit(inline="always")
+@njit(inline="always")  # with the small helpers below: numba inlines them into propose/run
 def views(ws, n, m):
     """The scratch's parts, as row blocks of the 2-D ws (an (n, 2) part is a transposed 2×n
     block): no reshape, whose error path would cost numba seconds to compile."""
@@ -158,7 +158,7 @@ def views(ws, n, m):
     return starts, tips, angles, jac, e, ec, e0, a, y, dq, q_try, free, taken, order, pw
 
 
-@njit
+@njit(inline="always")
 def _error(tgt, tips, angles, e):
     """Fill the stacked error e = goal − current; return (Σe² of the free targets, the worst
     target's error, Σe² of the held ones, the worst held error)."""
@@ -191,7 +191,7 @@ def _error(tgt, tips, angles, e):
     return cost, worst, cost_h, worst_h
 
 
-@njit
+@njit(inline="always")
 def _jacobian(parents, tgt, starts, tips, jac):
     r = 0
     for k in range(tgt.shape[0]):
@@ -203,7 +203,7 @@ def _jacobian(parents, tgt, starts, tips, jac):
             r += 1
 
 
-@njit
+@njit(inline="always")
 def _clamp(tgt, e, ec, max_error, max_angle):
     """Buss & Kim 2005, eq. (22) ClampMag per target: position error to D_max, angle to γ."""
     r = 0
@@ -222,7 +222,7 @@ def _clamp(tgt, e, ec, max_error, max_angle):
             r += 1
 
 
-@njit
+@njit(inline="always")
 def _jt_times(jac, free, v, out):
     """out = Jᵀv over the free columns (0 for the others)."""
     m, n = jac.shape
@@ -234,7 +234,7 @@ def _jt_times(jac, free, v, out):
         out[j] = s
 
 
-@njit
+@njit(inline="always")
 def _method(method, jac, free, e, lam, alpha, a, y, dq):
     """dq = Jᵀ(JJᵀ+λ²I)⁻¹e (dls, Buss 2004 eq. 11) or α Jᵀe (transpose, eqs. 6–7, Buss's α
     when alpha is NaN), over the free columns."""
