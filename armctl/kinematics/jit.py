@@ -16,7 +16,7 @@ import numba  # after armctl.kinematics has set NUMBA_CACHE_DIR (_cache_dir)
 from numba.core import event
 
 COMPILE_SECONDS = 15  # measured: cold `armctl solve config/problems/avoid_around.yaml` spent
-# 18.8 s of CPU in all, ~15 of them compiling, on the shared 2-core box
+# 16.9 s of CPU in all, ~15 of them compiling, on the shared 2-core box
 
 
 class _Announce(event.Listener):
