@@ -30,6 +30,7 @@ from armctl.kinematics.numeric import (
     HALF_PLANE,
     SEGMENT,
     closest_on_segment,
+    forward,
     pair_gap,
     pair_gradient,
     pose,
@@ -60,6 +61,9 @@ class Geometry:
     pair_obstacle: np.ndarray
     pair_end: np.ndarray
     reach_from: np.ndarray  # per joint: the farthest any point it moves can be from it (m)
+    # per pair: for a self pair the deepest link on both links' chains (-1: none), whose joint
+    # and ancestors move the two links together; -1 for an obstacle pair
+    pair_lca: np.ndarray
 
     @property
     def pairs(self) -> int:
@@ -140,8 +144,9 @@ def geometry(arm: Arm, obstacles: tuple[Obstacle, ...], self_collision: bool = T
         other = np.concatenate([other, sj])
         obst = np.concatenate([obst, np.full(len(si), -1, dtype=np.int64)])
         end = np.concatenate([end, np.full(len(si), -1, dtype=np.int64)])
+    lca = _pair_lcas(arm.parents, links, other)
     return Geometry(arm, tuple(obstacles), kinds, shapes, links, other, obst, end,
-                    _reach_from(arm))
+                    _reach_from(arm), lca)
 
 
 _closest_on_segment = closest_on_segment  # the name callers used before numeric.py
@@ -197,32 +202,91 @@ def _min_split(parents, lengths, base, radii, q, kinds, shapes, pair_link, pair_
 
 
 @njit
-def _segment_walk(parents, lengths, base, radii, reach_from, qa, qb, kinds, shapes, pair_link,
-                  pair_other, pair_obstacle, pair_end, floor, resolution, stop_below):
-    """Walk the straight joint-space segment qa -> qb by conservative advancement.
+def _pair_lcas(parents, pair_link, pair_other):
+    """For each self pair the deepest common link of the two chains (-1 when they meet only
+    at the base); -1 for obstacle pairs."""
+    n = parents.shape[0]
+    depth = np.empty(n, dtype=np.int64)
+    for k in range(n):
+        depth[k] = depth[parents[k]] + 1 if parents[k] >= 0 else 0
+    out = np.full(pair_link.shape[0], -1, dtype=np.int64)
+    for k in range(pair_link.shape[0]):
+        i = pair_link[k]
+        j = pair_other[k]
+        if j < 0:
+            continue
+        while depth[i] > depth[j]:
+            i = parents[i]
+        while depth[j] > depth[i]:
+            j = parents[j]
+        while i != j and i >= 0:
+            i = parents[i]
+            j = parents[j]
+        out[k] = i
+    return out
 
-    Between two checked configurations no point moves farther than Σ|Δq_j|·reach_from_j
-    (twice that between two links), so a step that moves at most the clearance above ``floor``
-    plus ``resolution`` cannot skip past a dip below ``floor − resolution``. Returns the smallest
-    clearance seen; stops early once it falls below ``stop_below``."""
+
+@njit
+def _segment_walk(parents, lengths, base, radii, reach, qa, qb, kinds, shapes, pair_link,
+                  pair_other, pair_obstacle, pair_end, pair_lca, floor, resolution, stop_below):
+    """Walk the straight joint-space segment qa -> qb by conservative advancement, per pair.
+
+    Between two checked configurations a point of link k moves at most
+    Σ_c |Δq_c|·(reach_k − reach_parent(c)) over the joints c of its chain (the path from joint c
+    to k's tip is no longer than that), and the gap of a self pair changes only by the joints
+    below the two links' deepest common link (the rest moves both together). So a step that lets
+    no pair's bound exceed its gap above ``floor`` plus ``resolution`` cannot skip past a dip
+    below ``floor − resolution``. Returns the smallest clearance seen; stops early once it falls
+    below ``stop_below``. A self pair far from both needs is skipped by its midpoint bound."""
+    n = qa.shape[0]
     dq = qb - qa
-    bound = 0.0
-    for j in range(len(dq)):
-        bound += abs(dq[j]) * reach_from[j]
+    s_sum = np.empty(n)  # Σ |Δq_c| over link k's chain
+    t_sum = np.empty(n)  # Σ |Δq_c|·reach_parent(c) over it
+    for k in range(n):
+        p = parents[k]
+        a = abs(dq[k])
+        s_sum[k] = (s_sum[p] if p >= 0 else 0.0) + a
+        t_sum[k] = (t_sum[p] if p >= 0 else 0.0) + a * (reach[p] if p >= 0 else 0.0)
+    pairs = pair_link.shape[0]
+    bound = np.empty(pairs)
+    moving = False
+    for k in range(pairs):
+        i = pair_link[k]
+        j = pair_other[k]
+        if j < 0:
+            b = reach[i] * s_sum[i] - t_sum[i]
+        else:
+            c = pair_lca[k]
+            sc = s_sum[c] if c >= 0 else 0.0
+            tc = t_sum[c] if c >= 0 else 0.0
+            b = (reach[i] * (s_sum[i] - sc) - (t_sum[i] - tc)
+                 + reach[j] * (s_sum[j] - sc) - (t_sum[j] - tc))
+        bound[k] = max(b, 0.0)
+        moving = moving or b > 0.0
+    starts = np.empty((n, 2))
+    tips = np.empty((n, 2))
+    angles = np.empty(n)
+    q = qa.copy()
     best = np.inf
     s = 0.0
-    q = qa.copy()
     while True:
-        for j in range(len(dq)):
+        for j in range(n):
             q[j] = qa[j] + s * dq[j]
-        c_obs, c_self = _min_split(parents, lengths, base, radii, q, kinds, shapes, pair_link,
-                                   pair_other, pair_obstacle, pair_end)
-        c = min(c_obs, c_self)
-        best = min(best, c)
-        if best < stop_below or s >= 1.0 or bound == 0.0:
+        forward(parents, lengths, base[0], base[1], q, starts, tips, angles)
+        ds = np.inf
+        for k in range(pairs):
+            if pair_other[k] >= 0:
+                lb = self_gap_bound(k, starts, tips, radii, pair_link, pair_other)
+                if lb >= best and (bound[k] == 0.0 or
+                                   (max(lb - floor, 0.0) + resolution) / bound[k] >= ds):
+                    continue  # can lower neither the minimum nor the step
+            gap = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link, pair_other,
+                           pair_obstacle, pair_end)[0]
+            best = min(best, gap)
+            if bound[k] > 0.0:
+                ds = min(ds, (max(gap - floor, 0.0) + resolution) / bound[k])
+        if best < stop_below or s >= 1.0 or not moving:
             return best
-        lim = min(c_obs - floor, 0.5 * (c_self - floor))
-        ds = (max(lim, 0.0) + resolution) / bound
         s = min(1.0, s + ds)
 
 
@@ -268,9 +332,10 @@ def segment_clearance(geo: Geometry, qa: np.ndarray, qb: np.ndarray, *, floor: f
 
     Exact to within `resolution` (m) below `floor`: the walk never steps over a dip deeper than
     that (conservative advancement), so it is a safe collision check with floor = the margin."""
-    return float(_segment_walk(*_args(geo), geo.reach_from, np.asarray(qa, dtype=float),
-                               np.asarray(qb, dtype=float), *_pair_args(geo), floor, resolution,
-                               stop_below))
+    reach = np.array(geo.arm.link_reach)
+    return float(_segment_walk(*_args(geo), reach, np.asarray(qa, dtype=float),
+                               np.asarray(qb, dtype=float), *_pair_args(geo), geo.pair_lca, floor,
+                               resolution, stop_below))
 
 
 def path_clearance(geo: Geometry, path: np.ndarray, *, resolution: float = 2e-4) -> float:

@@ -11,11 +11,11 @@ import pytest
 
 from armctl.cli import main
 from armctl.errors import InputError
-from armctl.kinematics.avoidance.fast import constrained_iterate
 from armctl.kinematics.clearance import clearance_at, geometry, pair_distances
 from armctl.kinematics.model import MAX_LINKS, Arm
 from armctl.kinematics.obstacles import Circle
 from armctl.kinematics.settings import SolverSettings
+from armctl.kinematics.solve import Problem, solve
 from armctl.kinematics.targets import Target
 
 
@@ -55,17 +55,20 @@ def test_clearance_of_a_long_arm_skips_far_link_pairs_by_a_bound_but_not_its_ans
 
 
 @pytest.mark.slow
-def test_a_thousand_link_arm_with_two_circles_solves_locally_under_the_constraint():
-    # ~10 s on a loaded 2-core box: 76 iterations, each dominated by the 500,500 link pairs
+def test_a_thousand_link_arm_with_two_circles_solves_in_seconds():
+    # ~4 s warm on the shared 2-core box: 76 constrained iterations and the path's clearance,
+    # each dominated by the arm's 500,500 link pairs (most skipped by their midpoint bound)
     n = 1000
     arm = long_arm(n, 0.005)
     reach = 0.005 * n
     obstacles = (Circle((0.8 * reach, -0.3 * reach), 0.08 * reach),
                  Circle((-0.5 * reach, 0.5 * reach), 0.08 * reach))
-    start = np.array([0.0] + [0.5 / n] * (n - 1))
+    start = tuple([0.0] + [0.5 / n] * (n - 1))
     settings = SolverSettings(margin=0.001)
+    problem = Problem(arm, start, (Target(n - 1, (0.3 * reach, 0.6 * reach)),), settings,
+                      obstacles)
+    result = solve(problem, path=True)
+    assert result.status == "reached"
+    assert result.min_clearance >= settings.margin - 2e-4  # the walk's resolution
     geo = geometry(arm, obstacles)
-    run = constrained_iterate(geo, start, (Target(n - 1, (0.3 * reach, 0.6 * reach)),),
-                              settings, record_path=True)
-    assert run.status == "reached"
-    assert min(clearance_at(geo, q) for q in run.path[::10]) >= settings.margin - 1e-9
+    assert min(clearance_at(geo, q) for q in result.path[::10]) >= settings.margin - 1e-9
