@@ -172,21 +172,21 @@ def segment_segment(a0x, a0y, a1x, a1y, b0x, b0y, b1x, b1y):
             return px, py, px, py, 0.0
     best = np.inf
     pax = pay = pbx = pby = 0.0
-    for end in range(4):
-        if end < 2:  # an end of a against segment b
-            ex = a0x if end == 0 else a1x
-            ey = a0y if end == 0 else a1y
-            cx, cy = closest_on_segment(b0x, b0y, b1x, b1y, ex, ey)
-            d = (ex - cx) ** 2 + (ey - cy) ** 2
-            if d < best:
-                best, pax, pay, pbx, pby = d, ex, ey, cx, cy
-        else:  # an end of b against segment a
-            ex = b0x if end == 2 else b1x
-            ey = b0y if end == 2 else b1y
+    for end in range(4):  # the ends of a against segment b, then the ends of b against a
+        on_a = end >= 2
+        if on_a:
+            ex, ey = (b0x, b0y) if end == 2 else (b1x, b1y)
             cx, cy = closest_on_segment(a0x, a0y, a1x, a1y, ex, ey)
-            d = (ex - cx) ** 2 + (ey - cy) ** 2
-            if d < best:
-                best, pax, pay, pbx, pby = d, cx, cy, ex, ey
+        else:
+            ex, ey = (a0x, a0y) if end == 0 else (a1x, a1y)
+            cx, cy = closest_on_segment(b0x, b0y, b1x, b1y, ex, ey)
+        d = (ex - cx) ** 2 + (ey - cy) ** 2
+        if d < best:
+            best = d
+            if on_a:
+                pax, pay, pbx, pby = cx, cy, ex, ey
+            else:
+                pax, pay, pbx, pby = ex, ey, cx, cy
     return pax, pay, pbx, pby, math.sqrt(best)
 
 
