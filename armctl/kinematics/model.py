@@ -156,4 +156,5 @@ class Arm:
         return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
 
     def clamp(self, q: np.ndarray) -> np.ndarray:
-        return np.clip(q, self.lower, self.upper)
+        """q clipped to the limits (np.clip's values, without its ~3 µs of dispatch)."""
+        return np.minimum(np.maximum(q, self.lower), self.upper)

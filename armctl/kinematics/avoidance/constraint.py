@@ -215,8 +215,9 @@ class ConstraintFilter:
         k = len(rhs)
         for relax, holds in attempts:
             a = grad
-            bu = np.concatenate([hi, np.full(k, _INF)])
-            bl = np.concatenate([lo, np.minimum(rhs, 0.0) if relax else rhs])
+            bu, bl = np.empty(n + k), np.empty(n + k)
+            bu[:n], bu[n:], bl[:n] = hi, _INF, lo
+            bl[n:] = np.minimum(rhs, 0.0) if relax else rhs
             sense = np.zeros(n + k, dtype=np.int32)
             if holds is not None:
                 a = np.vstack([grad, holds[0]])

@@ -110,7 +110,7 @@ def split_task(targets: Sequence[Target]) -> TaskSplit:
 
 def scale_step(dq: np.ndarray, max_step: float) -> np.ndarray:
     """Uniform scaling to the max joint step (max-norm): the direction is kept, never distorted."""
-    big = float(np.max(np.abs(dq))) if dq.size else 0.0
+    big = float(np.abs(dq).max()) if dq.size else 0.0
     return dq * (max_step / big) if big > max_step else dq
 
 
@@ -225,7 +225,7 @@ def _propose(arm: Arm, q: np.ndarray, cost: _Cost, jac: np.ndarray, e: np.ndarra
 def _apply_filter(arm: Arm, ctx: StepContext, step_filter: StepFilter) -> np.ndarray:
     """The next q from the filter's step (scaled to max_step, clipped to the limits)."""
     dq = np.asarray(step_filter(ctx), dtype=float)
-    if dq.shape != (arm.n,) or not np.all(np.isfinite(dq)):
+    if dq.shape != (arm.n,) or not np.isfinite(dq).all():
         raise ValueError(f"step filter returned {dq!r}; it must be {arm.n} finite numbers")
     return arm.clamp(ctx.q + scale_step(dq, ctx.settings.max_step))
 
@@ -407,7 +407,7 @@ def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: Solve
         else:
             q_next = q
             eng.settle(q)
-        moved_by = float(np.max(np.abs(q_next - q)))
+        moved_by = float(np.abs(q_next - q).max())
         q = q_next
         k += 1
         if path is not None:
