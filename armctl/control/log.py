@@ -42,8 +42,10 @@ class CycleLog:
         self._fsync = fsync
         self._columns: list[str] | None = None
         self._pending: list[dict[str, Any]] = []
+        if not self.path.parent.exists():  # a typo must not create directories
+            raise InputError(f"log {self.path}: the directory {self.path.parent} does not exist; "
+                             "create it first or log elsewhere")
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file: IO[str] | None = open(self.path, "a", encoding="utf-8")
         except OSError as exc:
             raise InputError(
@@ -114,18 +116,35 @@ def _csv_line(values: list[Any]) -> str:
 
 
 def read_log(path: str | os.PathLike[str]) -> Iterator[dict[str, Any]]:
-    """The records of a log, oldest first; a torn last line (a crash mid-write) is skipped."""
-    with open(path, encoding="utf-8") as f:
-        lines = f.readlines()
-    for number, line in enumerate(lines, start=1):
-        try:
-            yield json.loads(line)
-        except json.JSONDecodeError:
-            if number == len(lines):
-                return
-            raise InputError(f"log {path}: line {number} is not JSON") from None
+    """The records of a log (JSON lines, or CSV for a .csv path), oldest first; a torn last
+    line (a crash mid-write) is skipped. Read by `armctl.loader.load_log`."""
+    from armctl.loader import load_log
+
+    yield from load_log(path)
 
 
 def columns(records: Sequence[dict[str, Any]], key: str) -> list[Any]:
     """One field of every record (None where it is missing), for plotting."""
     return [r.get(key) for r in records]
+
+
+def cycle_record(cycle: Any, targets: Sequence[Any], holding: bool, refused: str = "",
+                 present_ticks: Any = None, command_ticks: Any = None) -> dict[str, Any]:
+    """One cycle (`armctl.control.loop.Cycle`) as its log record. The ticks are the ones the
+    HAL really read and sent: converting the angles back would do the write's conversion twice
+    a cycle and clamp a reading just past a limit into the range, hiding it."""
+    record: dict[str, Any] = {
+        "t": round(cycle.t, 6), "cycle": cycle.index,
+        "target": [[*(t.position or (None, None)), t.orientation] for t in targets],
+        "holding": holding,
+        "present": cycle.present, "command": cycle.command,
+        "tip": cycle.tip, "error": cycle.error, "clearance": cycle.clearance,
+        "present_clearance": cycle.present_clearance,
+        "work_ms": round(cycle.work_s * 1000, 4),
+    }
+    if refused:
+        record["refused"] = refused
+    if present_ticks is not None:
+        record["present_ticks"] = present_ticks
+        record["command_ticks"] = command_ticks
+    return record

@@ -143,6 +143,17 @@ def lost_port(port: PortHandler, exc: BaseException) -> CommError:
                      "the adapter's power")
 
 
+def exchange(port: PortHandler, call: Callable[[], int]) -> int:
+    """One group exchange of the cycle (``txRxPacket``/``txPacket``) on a port free for it; a
+    vanished port is `lost_port`'s CommError. A plain call, not `port_guard`: a generator-based
+    context manager costs ~1 µs a use, twice a cycle."""
+    port.is_using = False  # an aborted exchange leaves the SDK's flag set
+    try:
+        return call()
+    except _PORT_ERRORS as exc:
+        raise lost_port(port, exc) from None
+
+
 class _SyncRead(GroupSyncRead):
     """The SDK's GroupSyncRead, keeping what its rxPacket throws away: each status's error byte
     (so a hardware alert is seen on the cycle it happens) and which ID failed to answer."""
@@ -286,11 +297,14 @@ class Bus:
         (number, firmware), _ = self._attempt(dxl_id, "a ping", exchange)
         return PingResult(dxl_id, number, firmware, _model_or_none(number))
 
-    def scan(self, ids: Iterable[int] | None = None) -> tuple[PingResult, ...]:
+    def scan(self, ids: Iterable[int] | None = None, *,
+             expected: Iterable[int] = ()) -> tuple[PingResult, ...]:
         """Every servo that answers, sorted by ID.
 
-        With ``ids`` each is pinged in turn (fast when the IDs are known); without, one broadcast
-        ping (e-manual: every servo answers in ID order, carrying model number and firmware).
+        With ``ids`` each is pinged in turn (fast when the IDs are known); without, a broadcast
+        ping (e-manual: every servo answers in ID order, carrying model number and firmware),
+        repeated up to ``retries`` more times while a servo of ``expected`` is missing (a lost
+        status must not hide a servo), and each one still missing is pinged on its own.
         """
         if ids is not None:
             found = []
@@ -300,16 +314,26 @@ class Bus:
                 except CommError:
                     continue
             return tuple(found)
-        self.port.is_using = False
-        with port_guard(self.port):
-            data, result = self.ph.broadcastPing(self.port)
-        if result not in (COMM_SUCCESS, COMM_RX_TIMEOUT) and not data:
-            raise CommError(f"broadcast ping failed ({sdk_result(self.ph, result)}); check the "
-                            f"port {self.port.getPortName()} and the cabling")
-        return tuple(
-            PingResult(i, number, firmware, _model_or_none(number))
-            for i, (number, firmware) in sorted(data.items())
-        )
+        wanted = set(expected)
+        seen: dict[int, tuple[int, int]] = {}
+        for _ in range(self.retries + 1):
+            self.port.is_using = False
+            with port_guard(self.port):
+                data, result = self.ph.broadcastPing(self.port)
+            if result not in (COMM_SUCCESS, COMM_RX_TIMEOUT) and not data and not seen:
+                raise CommError(f"broadcast ping failed ({sdk_result(self.ph, result)}); check "
+                                f"the port {self.port.getPortName()} and the cabling")
+            seen.update(data)
+            if wanted <= seen.keys():
+                break
+        out = {i: PingResult(i, number, firmware, _model_or_none(number))
+               for i, (number, firmware) in seen.items()}
+        for dxl_id in sorted(wanted - seen.keys()):
+            try:
+                out[dxl_id] = self.ping(dxl_id)
+            except CommError:
+                continue
+        return tuple(out[i] for i in sorted(out))
 
     def reboot(self, dxl_id: int) -> None:
         """REBOOT (e-manual: clears the hardware error and turns torque off; EEPROM is kept)."""
@@ -338,21 +362,24 @@ class SyncReader:
             self.group.addParam(dxl_id)
 
     def _exchange(self, what: str, check: bool) -> _SyncRead:
-        """One GroupSyncRead, retried as a whole; alerts raise unless ``check`` is off."""
-        result = COMM_SUCCESS
+        """One GroupSyncRead; alerts raise unless ``check`` is off.
+
+        A lost or corrupt status costs only what is missing: the servos before it answered and
+        are kept; it and the ones after it (the SDK's reader consumed their statuses while it
+        waited for the lost one) are read again one by one, each with its own ``retries``. So
+        retries count per servo per cycle, and the servo named by the error is the one that
+        really stopped answering, not whichever status happened to be lost first."""
         group = self.group
-        for attempt in range(self.bus.retries + 1):
-            self.bus.port.is_using = False
-            try:
-                result = group.txRxPacket()
-            except _PORT_ERRORS as exc:
-                raise lost_port(self.bus.port, exc) from None
-            if result == COMM_SUCCESS:
-                self.bus.retried += attempt
-                break
-        else:
-            failed = group.failed_id if group.failed_id is not None else self.ids[0]
-            raise self.bus._comm_error(failed, what, result, self.bus.retries + 1)
+        result = exchange(self.bus.port, group.txRxPacket)
+        if result != COMM_SUCCESS:
+            failed = group.failed_id
+            if failed is None:  # nothing was read at all (the packet did not go out)
+                raise self.bus._comm_error(self.ids[0], what, result, 1)
+            for dxl_id in self.ids[self.ids.index(failed):]:
+                data, error = self.read_one(dxl_id, what)
+                group.data_dict[dxl_id] = data
+                group.errors[dxl_id] = error
+            group.last_result = True
         if check:
             errors = group.errors
             for dxl_id in self.ids:
@@ -360,6 +387,16 @@ class SyncReader:
                 if error:  # check_error raises for any non-zero byte and ignores zero
                     self.bus.check_error(dxl_id, error, what)
         return group
+
+    def read_one(self, dxl_id: int, what: str) -> tuple[list[int], int]:
+        """This reader's register range from one servo (a plain READ, with the bus's retries):
+        the seam where a protocol without sync read (Protocol 1.0) reads its presents."""
+        bus = self.bus
+        item = self.item
+        data, error = bus._attempt(
+            dxl_id, what, lambda: bus.ph.readTxRx(bus.port, dxl_id, item.address, item.size))
+        bus.retried += 1
+        return list(data), error
 
     def raw(self, what: str = "a sync read", *, check: bool = True) -> dict[int, list[int]]:
         """ID -> the register bytes, retried as a whole; alerts raise unless ``check`` is off."""
@@ -409,11 +446,7 @@ class SyncWriter:
             param.extend(data)
         group.param = param
         group.is_param_changed = False
-        self.bus.port.is_using = False
-        try:
-            result = group.txPacket()
-        except _PORT_ERRORS as exc:
-            raise lost_port(self.bus.port, exc) from None
+        result = exchange(self.bus.port, group.txPacket)
         if result != COMM_SUCCESS:
             raise CommError(
                 f"sync write of {len(self.ids)} servos failed on {self.bus.port.getPortName()} "

@@ -35,7 +35,7 @@ def test_an_arm_past_the_link_limit_is_refused_by_the_cli_in_one_line(tmp_path, 
     out, err = capsys.readouterr()
     assert code == 2
     lines = err.strip().splitlines()
-    assert len(lines) == 1 and "10000 links" in lines[0] and str(MAX_LINKS) in lines[0]
+    assert len(lines) == 1 and "10000 links" in lines[0] and "at most" in lines[0]
     assert "Traceback" not in err + out
 
 

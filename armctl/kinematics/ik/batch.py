@@ -144,7 +144,7 @@ def _seeded_reference(arm: Arm, q0: np.ndarray, target: tuple[float, float],
     from armctl.kinematics.solve import distance_bound, solve_free
 
     goal = [Target(arm.n - 1, target)]
-    run = iterate(arm, seed_reference(arm, q0, target), goal, settings)
+    run = iterate(arm, seed_reference(arm, q0, target), goal, settings, compiled=False)
     if run.status == "reached" or run.error <= distance_bound(arm, goal[0]) + settings.tolerance:
         return run
     alt = solve_free(arm, q0, goal, settings, compiled=False)
