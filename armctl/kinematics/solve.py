@@ -288,10 +288,10 @@ def _with_obstacles(problem: Problem, path: bool, budget: Budget) -> Result:
     iterations = run.iterations
     status = "reached" if run.status == "reached" else "blocked"
     if status != "reached":
-        free = solve_free(arm, start, targets, settings)
-        reachable = free.status == "reached"
         out_of_reach = any(t.position is not None and distance_bound(arm, t) > settings.tolerance
                            for t in targets)
+        reachable = not out_of_reach and _reachable_without_obstacles(arm, start, targets,
+                                                                      settings)
         inside = any(t.position is not None and not t.held and point_clearance(
             np.array(t.position), obstacles) < settings.margin + arm.radii[t.link]
             for t in targets)
@@ -312,6 +312,17 @@ def _with_obstacles(problem: Problem, path: bool, budget: Budget) -> Result:
                 iterations += spent
     clear = path_clearance(geo, best_path)
     return Result(status, best_q, best_err, iterations, clear, 0.0, best_path if path else None)
+
+
+def _reachable_without_obstacles(arm: Arm, start: np.ndarray, targets: tuple[Target, ...],
+                                 settings: SolverSettings) -> bool:
+    """Some pose reaches the targets when the obstacles are ignored: the plain solve from the
+    start, else from the seeded restarts (a start curled against its limits is a local
+    minimum, not proof): what tells `blocked` (obstacles in the way) from `unreachable`."""
+    if solve_free(arm, start, targets, settings).status == "reached":
+        return True
+    return any(solve_free(arm, seed, targets, settings).status == "reached"
+               for seed in restart_seeds(arm, start, targets, settings.seed))
 
 
 def _settle(geo: Geometry, targets: tuple[Target, ...], settings: SolverSettings,
