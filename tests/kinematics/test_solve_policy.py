@@ -199,6 +199,15 @@ def test_an_impossible_target_ends_at_the_best_pose_an_independent_search_finds(
     assert row["error"] <= row["best_error"] + 5e-3 and row["best_error"] < 0.115
 
 
+def test_a_target_inside_a_circle_is_blocked_even_when_the_start_is_curled_up() -> None:
+    """impossible-018 (seed 2): the plain solve from this start rests against its limits; the
+    target is within reach, so it is the circle, not the arm, that stops it."""
+    sc = scenes.generate("impossible", 19, seed=2)[18]
+    r = solve(Problem(sc.arm, sc.start, sc.targets, SolverSettings(margin=scenes.MARGIN),
+                      sc.obstacles))
+    assert r.status == "blocked" and r.min_clearance >= scenes.MARGIN - 2e-4
+
+
 LAYERS = ["records", "free", "avoidance", "planning", "solve"]
 
 
