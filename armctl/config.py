@@ -1,4 +1,4 @@
-"""Arm configs (DESIGN.md, "The arm config"): YAML -> validated, frozen dataclasses.
+"""Arm configs (docs/reference.md, "Arm configs"): YAML -> validated, frozen dataclasses.
 
 A config names the arm (`arm:`, `obstacles:`, parsed by `armctl.sections`, the same code problem
 files use), one servo per link (`servos:`), the bus (`bus:`), the control loop (`control:`) and
@@ -13,18 +13,16 @@ from __future__ import annotations
 
 import difflib
 import os
-import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from armctl.errors import ConfigError, InputError
 from armctl.kinematics.model import Arm
 from armctl.kinematics.obstacles import Obstacle
 from armctl.kinematics.settings import AVOIDANCE_MODES, METHODS, SolverSettings
+from armctl.loader import load_yaml
 from armctl.sections import check_keys, fail, mapping, number, parse_arm, parse_obstacles
 from armctl.servo_models import ServoModel, known_models, model_by_name
 
@@ -38,8 +36,8 @@ BAUDRATES = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000)
 RATE_HZ_RANGE = (5.0, 4000.0)
 _TOP_KEYS = ("name", "arm", "obstacles", "servos", "bus", "control", "calibration")
 _BUS_KEYS = ("port", "baudrate", "protocol", "latency_timer_ms", "timeout_ms", "retries")
-_CONTROL_KEYS = ("rate_hz", "max_speed", "max_accel", "method", "avoidance", "margin", "damping",
-                 "tolerance", "on_exit", "home", "log")
+_CONTROL_KEYS = ("rate_hz", "max_speed", "max_accel", "max_jerk", "method", "avoidance", "margin",
+                 "damping", "tolerance", "on_exit", "home", "log")
 
 
 @dataclass(frozen=True)
@@ -81,6 +79,7 @@ class ControlConfig:
     rate_hz: float = 100.0
     max_speed: float = 1.5  # rad/s per joint
     max_accel: float = 8.0  # rad/s^2 per joint
+    max_jerk: float = 50.0  # rad/s^3 per joint: the host's Ruckig trajectory (control.motion)
     method: str = "dls"
     avoidance: str = "constraint"
     margin: float = 0.01  # m
@@ -130,6 +129,9 @@ class ArmConfig:
 
     def with_port(self, port: str | None) -> ArmConfig:
         """The same config on another port (``--port``); None keeps the configured one."""
+        if port is not None and not port.strip():
+            raise InputError("--port is empty; give a serial device such as /dev/ttyUSB0, or "
+                             "'sim' for simulated servos")
         if port is None or port == self.bus.port:
             return self
         from dataclasses import replace
@@ -137,48 +139,9 @@ class ArmConfig:
         return replace(self, bus=replace(self.bus, port=port))
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """PyYAML silently keeps the last of two equal keys; a config typo must not vanish that way."""
-
-
-def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False):
-    seen: set[Any] = set()
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(
-                None, None, f"key {key!r} appears twice", key_node.start_mark
-            )
-        seen.add(key)
-    return loader.construct_mapping(node, deep=deep)
-
-
-_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-# PyYAML resolves floats by YAML 1.1, where `1e-6` and `1.0e7` are strings ("expected a number,
-# got '1e-6'" for a value any reader sees as a number); YAML 1.2 floats are numbers here.
-_UniqueKeyLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
-    list("-+0123456789."),
-)
-
-
 def read_yaml(path: Path) -> Any:
-    """YAML from ``path`` with one-line errors (file, line, problem)."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file; pass an existing arm config with --config") \
-            from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
-    try:
-        return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        problem = getattr(exc, "problem", None) or "syntax error"
-        line = f"line {mark.line + 1}: " if mark is not None else ""
-        raise ConfigError(f"{path}: not valid YAML ({line}{problem})") from None
+    """YAML from ``path`` through the one loader (size, encoding, YAML 1.2, duplicate keys)."""
+    return load_yaml(path, what="an arm config")
 
 
 def load_config(path: str | os.PathLike[str], *, require_calibration: bool | None = None
@@ -192,6 +155,16 @@ def load_config(path: str | os.PathLike[str], *, require_calibration: bool | Non
     path = Path(path)
     data = read_yaml(path)
     return config_from_dict(data, path, require_calibration=require_calibration)
+
+
+def calibration_note(config: ArmConfig) -> str | None:
+    """What to tell a user whose config names a calibration file that does not exist, on the
+    simulated bus (where the nominal calibration stands in): None when there is nothing to say."""
+    if config.bus.is_sim and config.calibration is not None and not config.calibration.is_file():
+        return (f"{config.where}: calibration file {config.calibration} not found; on the "
+                "simulated bus the nominal calibration is used (zero at each model's zero tick, "
+                "direction +1, range from the link limits)")
+    return None
 
 
 def default_config() -> ArmConfig:
@@ -217,8 +190,8 @@ def config_from_dict(data: Any, path: Path, *, require_calibration: bool | None 
         raise fail(f"{where}: name", f"expected a non-empty string, got {name!r}")
     arm = parse_arm(data["arm"], f"{where}: arm")
     obstacles = parse_obstacles(data.get("obstacles"), f"{where}: obstacles")
-    servos = _servos(data["servos"], arm, f"{where}: servos")
     bus = _bus(data.get("bus") or {}, f"{where}: bus")
+    servos = _servos(data["servos"], arm, f"{where}: servos", bus.protocol)
     control = _control(data.get("control") or {}, arm, path.parent, f"{where}: control")
     calibration = _calibration_path(data.get("calibration"), path.parent, f"{where}: calibration")
     must_exist = (not bus.is_sim) if require_calibration is None else require_calibration
@@ -241,7 +214,7 @@ def _integer(value: Any, where: str, lo: int | None = None, hi: int | None = Non
     return value
 
 
-def _servos(raw: Any, arm: Arm, where: str) -> tuple[ServoConfig, ...]:
+def _servos(raw: Any, arm: Arm, where: str, protocol: float = 2.0) -> tuple[ServoConfig, ...]:
     if not isinstance(raw, list):
         raise fail(where, "expected a list with one {id, model} per link, in link order")
     if len(raw) != arm.n:
@@ -265,21 +238,26 @@ def _servos(raw: Any, arm: Arm, where: str) -> tuple[ServoConfig, ...]:
         if link != arm.names[i]:
             raise fail(f"{at}.link", f"servos are in link order: entry {i} drives "
                        f"{arm.names[i]!r}, not {link!r}")
-        out.append(ServoConfig(arm.names[i], sid, _model(item["model"], f"{at}.model")))
+        out.append(ServoConfig(arm.names[i], sid, _model(item["model"], f"{at}.model",
+                                                         protocol)))
     return tuple(out)
 
 
-def _model(value: Any, where: str) -> ServoModel:
+def _model(value: Any, where: str, protocol: float = 2.0) -> ServoModel:
     if not isinstance(value, str):
         raise fail(where, f"expected a model name such as 'XL430-W250', got {value!r}")
     try:
-        return model_by_name(value)
+        model_by_name(value)
     except ConfigError:
         names = [m.name for m in known_models()]
         close = difflib.get_close_matches(value.upper().replace("_", "-"), names, n=3, cutoff=0.5)
         hint = f"did you mean {', '.join(close)}? " if close else ""
         raise fail(where, f"{value!r} is not a model the SDK knows; {hint}"
                    f"known: {', '.join(names)}") from None
+    try:  # the table for the bus's protocol: "MX-28" on Protocol 1.0 is MX-28-P1
+        return model_by_name(value, protocol)
+    except ConfigError as exc:
+        raise fail(where, str(exc)) from None
 
 
 def _bus(raw: Any, where: str) -> BusConfig:
@@ -295,14 +273,14 @@ def _bus(raw: Any, where: str) -> BusConfig:
         raise fail(f"{where}.baudrate", f"{baud} is not a Dynamixel baud rate; use one of "
                    f"{', '.join(str(b) for b in BAUDRATES)}")
     protocol = raw.get("protocol", d.protocol)
-    if isinstance(protocol, bool) or protocol not in (2, 2.0):
-        raise fail(f"{where}.protocol", f"only Protocol 2.0 is supported, got {protocol!r}; "
-                   "set it to 2.0 (and the servos too, with Dynamixel Wizard)")
+    if isinstance(protocol, bool) or protocol not in (1, 2):
+        raise fail(f"{where}.protocol", f"expected 1.0 (AX, MX in Protocol 1.0) or 2.0 (X "
+                   f"series), got {protocol!r}")
     latency = number(raw.get("latency_timer_ms", d.latency_timer_ms),
                      f"{where}.latency_timer_ms", nonneg=True)
     timeout = number(raw.get("timeout_ms", d.timeout_ms), f"{where}.timeout_ms", positive=True)
     retries = _integer(raw.get("retries", d.retries), f"{where}.retries", 0, 20)
-    return BusConfig(port, baud, 2.0, latency, timeout, retries)
+    return BusConfig(port, baud, float(protocol), latency, timeout, retries)
 
 
 def _choice(value: Any, choices: tuple[str, ...], where: str) -> str:
@@ -318,7 +296,7 @@ def _control(raw: Any, arm: Arm, base_dir: Path, where: str) -> ControlConfig:
     check_keys(raw, _CONTROL_KEYS, where)
     d = ControlConfig()
     values: dict[str, Any] = {}
-    for key in ("rate_hz", "max_speed", "max_accel", "damping", "tolerance"):
+    for key in ("rate_hz", "max_speed", "max_accel", "max_jerk", "damping", "tolerance"):
         values[key] = number(raw.get(key, getattr(d, key)), f"{where}.{key}",
                              positive=key != "damping", nonneg=True)
     lo, hi = RATE_HZ_RANGE

@@ -14,13 +14,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Any
 
 import numpy as np
 
 from armctl.control.ascii_art import LEGEND, draw
 from armctl.control.loop import Controller, Cycle, with_method
 from armctl.errors import SafetyStop
+from armctl.hal.arm import ServoStatus
 from armctl.kinematics.fk import forward
 from armctl.kinematics.model import Arm
 from armctl.kinematics.settings import METHODS
@@ -81,7 +81,7 @@ class Teleop:
     """A teleop session on a controller: keys in, cycles run, a view out."""
 
     def __init__(self, controller: Controller, home: Sequence[float],
-                 status: Callable[[], Sequence[Any]] | None = None,
+                 status: Callable[[], Sequence[ServoStatus]] | None = None,
                  tolerance: float = 1e-3) -> None:
         self.c = controller
         self.tolerance = tolerance
@@ -89,7 +89,7 @@ class Teleop:
         self.home_q = np.asarray(home, dtype=float)
         self._base_settings = controller.settings
         self._status_fn = status
-        self.servos: tuple[Any, ...] = ()
+        self.servos: tuple[ServoStatus, ...] = ()
         self._status_at = -math.inf
         q = controller.start() if controller.q_cmd is None else controller.q_cmd
         pose = forward(self.arm, q)
@@ -171,9 +171,8 @@ class Teleop:
 
     def _home(self) -> None:
         pose = forward(self.arm, self.home_q)
-        targets = [Target(i, (float(p[0]), float(p[1]))) for i, p in enumerate(pose.tips)]
         try:
-            planned = self.c.plan_to(targets, self.tolerance)
+            planned = self.c.plan_to(self.c.home_targets(self.home_q), self.tolerance)
         except SafetyStop as exc:
             self.state = replace(self.state, message=str(exc))
             return
@@ -185,7 +184,6 @@ class Teleop:
             self.c.resume()
 
     def _torque(self, on: bool) -> None:
-        j = self.c.joints
         if on:
             # The command restarts from where the arm was left by hand, and so does the target:
             # torque on holds the arm there instead of swinging back to the old target.
@@ -196,8 +194,7 @@ class Teleop:
             self.state = replace(self.state, torque=True, held=False, target=tip,
                                  orientation=orient, message="torque on: holding here")
         else:
-            self.c.hold()
-            j.disable()
+            self.c.disable_torque()
             self.state = replace(self.state, torque=False, held=True,
                                  message="torque off: the arm can be moved by hand")
         self._apply()
@@ -211,14 +208,14 @@ class Teleop:
             self.state = replace(self.state, message=self.c.stop_reason)
         if not self.state.torque:
             # Follow the arm as it is moved by hand, so torque on does not jump.
-            self.c.q_cmd = np.clip(cyc.present, self.c.lower, self.c.upper)
+            self.c.follow(cyc.present)
         if self._status_fn is not None and cyc.t - self._status_at >= STATUS_EVERY_S:
             self._status_at = cyc.t
             self.servos = tuple(self._status_fn())
         return cyc
 
 
-def _fmt_status(s: Any) -> str:
+def _fmt_status(s: ServoStatus) -> str:
     """One servo's health line (the HAL's `ServoStatus`)."""
     err = ",".join(s.hardware_errors) if s.hardware_errors else "ok"
     if s.load_percent is not None:

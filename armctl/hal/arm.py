@@ -15,9 +15,9 @@ the jump-free start: goal := present first, then torque on.
 
 from __future__ import annotations
 
+import logging
 import math
 import sys
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,10 +26,17 @@ from typing import Protocol
 import numpy as np
 from dynamixel_sdk import PortHandler, Protocol2PacketHandler
 
+from armctl.clock import Clock, WallClock
 from armctl.errors import ArmctlError, CommError, ConfigError, InputError, SafetyStop
 from armctl.hal.bus import Bus, decode, decode_hardware_error, to_signed
-from armctl.hal.calibration import Calibration, check_against, load_calibration, nominal_calibration
-from armctl.hal.port import open_port
+from armctl.hal.calibration import (
+    Calibration,
+    JointCalibration,
+    check_against,
+    load_calibration,
+    nominal_calibration,
+)
+from armctl.hal.port import PortLock, open_locked
 from armctl.servo_models import ControlItem, ServoModel
 
 # e-manual (X series) units that the SDK's model files do not carry:
@@ -41,6 +48,8 @@ LOAD_UNIT_PERCENT = 0.1  # Present Load (126), XL430 family
 CURRENT_UNIT_MA = 1.0  # Present Current (126), XL330 family (the SDK's unit info: 1.0 raw)
 PROFILE_MAX_UNITS = 32767  # Profile Velocity (112) / Acceleration (108): 0..32767
 REBOOT_WAIT_S = 2.0  # how long a rebooted servo may take to answer again
+
+log = logging.getLogger(__name__)
 
 
 class ServoSetup(Protocol):
@@ -69,7 +78,7 @@ class MotionSetup(Protocol):
 class ArmSetup(Protocol):
     """All the HAL reads of an arm config (`armctl.config.ArmConfig` is one): servos, bus
     settings, motion limits and exit state, the calibration file, the joint ranges a nominal
-    calibration needs. No kinematic model: the HAL knows nothing of IK (DESIGN.md)."""
+    calibration needs. No kinematic model: the HAL knows nothing of IK (docs/architecture.md)."""
 
     name: str
     servos: Sequence[ServoSetup]
@@ -84,17 +93,6 @@ class ArmSetup(Protocol):
     @property
     def joint_ranges(self) -> tuple[tuple[float, float], ...]: ...
     def with_port(self, port: str | None) -> ArmSetup: ...
-
-
-class WallClock:
-    """Real time for hardware: the same ``now()``/``sleep(dt)`` as the simulator's SimClock."""
-
-    def now(self) -> float:
-        return time.monotonic()
-
-    def sleep(self, dt: float) -> None:
-        if dt > 0:
-            time.sleep(dt)
 
 
 @dataclass(frozen=True)
@@ -113,18 +111,26 @@ class ServoStatus:
 
 
 class JointArm:
-    """An arm of servos on one bus, in link order, in radians."""
+    """An arm of servos on one bus, in link order, in radians.
+
+    ``bus_class`` and ``synced_items`` are the protocol seam: `armctl.hal.protocol1.Protocol1Arm`
+    overrides them (and the few methods whose registers Protocol 1.0 lacks)."""
+
+    bus_class: type[Bus] = Bus
+    synced_items: tuple[str, ...] = ("Present Position", "Goal Position", "Torque Enable",
+                                     "Bus Watchdog")
 
     def __init__(self, config: ArmSetup, port: PortHandler, calibration: Calibration,
-                 clock=None, handler: Protocol2PacketHandler | None = None) -> None:
+                 clock: Clock | None = None, handler: Protocol2PacketHandler | None = None
+                 ) -> None:
         self.config = config
-        self.port = port
+        self.port: PortHandler | None = port
         self.calibration = calibration
-        self.clock = clock if clock is not None else WallClock()
+        self.clock: Clock = clock if clock is not None else WallClock()
         self.ids = calibration.ids
         self.links = tuple(j.link for j in calibration.joints)
         self.models = {j.id: j.model for j in calibration.joints}
-        self.bus = Bus(port, retries=config.bus.retries, handler=handler,
+        self.bus = self.bus_class(port, retries=config.bus.retries, handler=handler,
                        labels={j.id: f"joint {j.link!r}" for j in calibration.joints},
                        models=self.models)
         self._present = self.bus.sync_reader(self._shared("Present Position"), self.ids)
@@ -185,13 +191,16 @@ class JointArm:
         changes = []
         for j in self.calibration.joints:
             m = j.model
-            wanted = [("Operating Mode", POSITION_CONTROL_MODE), ("Return Delay Time", 0),
-                      ("Min Position Limit", j.min_tick), ("Max Position Limit", j.max_tick)]
-            for name, value in wanted:
+            for name, value in self.eeprom_wanted(j):
                 if m.has_item(name) and self.bus.read(j.id, m.item(name), f"a read of {name}") \
                         != value:
                     changes.append((j.id, name, value))
         return changes
+
+    def eeprom_wanted(self, j: JointCalibration) -> list[tuple[str, int]]:
+        """The EEPROM values joint ``j``'s servo must hold (register name, value)."""
+        return [("Operating Mode", POSITION_CONTROL_MODE), ("Return Delay Time", 0),
+                ("Min Position Limit", j.min_tick), ("Max Position Limit", j.max_tick)]
 
     def configure(self) -> None:
         """Write the EEPROM settings that differ (sparing the EEPROM the rest). EEPROM is
@@ -364,7 +373,7 @@ class JointArm:
                 self.disable()
         except Exception as exc:  # noqa: BLE001 - closing must not mask the original failure
             if not unwinding:
-                print(f"armctl: while closing the arm: {exc}", file=sys.stderr)
+                log.warning("while closing the arm: %s", exc)
         finally:
             try:
                 self.port.closePort()
@@ -385,7 +394,7 @@ def _profile_units(units: float) -> int:
 
 STATUS_ITEMS = ("Torque Enable", "Hardware Error Status", "Moving", "Present Load",
                 "Present Current", "Present Input Voltage", "Present Temperature")
-SYNCED_ITEMS = ("Present Position", "Goal Position", "Torque Enable", "Bus Watchdog")
+SYNCED_ITEMS = JointArm.synced_items
 
 
 def shared_item(models, name: str, where: str) -> ControlItem:
@@ -434,14 +443,26 @@ def connect(config: ArmSetup, port: str | None = None, *, calibration: Calibrati
     Protocol 2.0 packet handler (default: `armctl.hal.stuffing.packet_handler()`).
     """
     config = config.with_port(port)
-    for name in SYNCED_ITEMS:
+    cls = arm_class(config)
+    for name in cls.synced_items:
         shared_item([s.model for s in config.servos], name, config.where)
+    lock = PortLock(config.bus.port)  # first: a second armctl is told so before anything else
+    try:
+        return _connect(config, lock, calibration, quiet, sim_positions, handler)
+    except BaseException:
+        lock.release()
+        raise
+
+
+def _connect(config: ArmSetup, lock: PortLock, calibration: Calibration | None, quiet: bool,
+             sim_positions: Sequence[int] | None,
+             handler: Protocol2PacketHandler | None) -> JointArm:
     if calibration is None:
         calibration = calibration_for(config)
         if calibration.nominal and not quiet:
-            print(f"armctl: {config.name}: no calibration file, using the nominal calibration "
-                  "(zero at each model's zero tick, direction +1, range from the link limits)",
-                  file=sys.stderr)
+            log.warning("%s: no calibration file, using the nominal calibration (zero at each "
+                        "model's zero tick, direction +1, range from the link limits)",
+                        config.name)
     if [j.id for j in calibration.joints] != list(config.ids):
         raise ConfigError(f"{config.where}: servos: IDs {list(config.ids)} do not match the "
                           f"calibration's {[j.id for j in calibration.joints]}; recalibrate")
@@ -450,11 +471,12 @@ def connect(config: ArmSetup, port: str | None = None, *, calibration: Calibrati
     if bus.is_sim and positions is None:
         positions = [j.zero_tick if j.contains_tick(j.zero_tick) else (j.min_tick + j.max_tick) // 2
                      for j in calibration.joints]
-    handle = open_port(bus.port, bus.baudrate, latency_timer_ms=bus.latency_timer_ms,
-                       timeout_ms=bus.timeout_ms,
-                       servos=[(s.id, s.model.name) for s in config.servos], positions=positions)
+    handle = open_locked(bus.port, bus.baudrate, lock=lock, latency_timer_ms=bus.latency_timer_ms,
+                         timeout_ms=bus.timeout_ms,
+                         servos=[(s.id, s.model.name) for s in config.servos],
+                         positions=positions, protocol=getattr(bus, "protocol", 2.0))
     clock = _clock_of(handle)
-    arm = JointArm(config, handle, calibration, clock, handler)
+    arm = arm_class(config)(config, handle, calibration, clock, handler)
     try:
         found = {sid: arm.bus.ping(sid).model_number for sid in config.ids}
         where = str(config.calibration) if config.calibration is not None else config.where
@@ -465,7 +487,17 @@ def connect(config: ArmSetup, port: str | None = None, *, calibration: Calibrati
     return arm
 
 
-def _clock_of(port: PortHandler):
+def arm_class(config: ArmSetup) -> type[JointArm]:
+    """JointArm, or for ``bus.protocol: 1.0`` `armctl.hal.protocol1.Protocol1Arm`; every servo's
+    model must speak the bus's protocol."""
+    protocol = float(getattr(config.bus, "protocol", 2.0))
+    from armctl.hal.protocol1 import PROTOCOL, Protocol1Arm, check_protocol
+
+    check_protocol(config, protocol)
+    return Protocol1Arm if protocol == PROTOCOL else JointArm
+
+
+def _clock_of(port: PortHandler) -> Clock:
     clock = getattr(port, "clock", None)
     if clock is None:
         chain = getattr(port, "chain", None)
