@@ -14,13 +14,12 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 from armctl.errors import ConfigError, InputError
-from armctl.kinematics.model import BASE, Arm, Link
+from armctl.kinematics.model import BASE, MAX_LINKS, Arm, Link
 from armctl.kinematics.obstacles import Circle, HalfPlane, Obstacle, Segment
 
-# Size limits, checked before anything is allocated: clearance keeps link x link and
-# link x obstacle tables, so a 10,000-link arm would ask for terabytes. The benchmarks use at
-# most 12 links and 4 obstacles; a Dynamixel bus holds at most 253 servos.
-MAX_LINKS = 100
+# Size limits, checked on the raw list before any link or obstacle is built. The arm's own
+# limit (model.MAX_LINKS: self-collision pairs grow with the square of the links) is the one
+# number for files and for the Python API alike; obstacles are checked against every link.
 MAX_OBSTACLES = 100
 
 
@@ -74,7 +73,7 @@ def parse_arm(data: Any, where: str) -> Arm:
         raise fail(f"{where}.links", "expected a non-empty list of links (lengths or mappings)")
     if len(raw) > MAX_LINKS:
         raise fail(f"{where}.links", f"{len(raw)} links; armctl handles at most {MAX_LINKS} "
-                   "(the self-collision tables grow with the square of the links)")
+                   "(self-collision pairs grow with the square of the links)")
     links: list[Link] = []
     names: dict[str, int] = {}
     for i, item in enumerate(raw):

@@ -255,7 +255,7 @@ def test_a_huge_arm_is_refused_before_anything_is_allocated(capsys, tmp_path):
                     "obstacles: [{center: [0.5, 0.5], radius: 0.1}]\n"
                     "targets: [{position: [1, 1]}]\n")
     got, _, err = run(capsys, ["solve", str(path)])
-    assert got == 2 and "10000 links; armctl handles at most 100" in err and one_line(err), err
+    assert got == 2 and "10000 links; armctl handles at most 2000" in err and one_line(err), err
 
 
 def test_calibrate_with_no_movement_is_a_runtime_outcome(capsys, monkeypatch, tmp_path):
