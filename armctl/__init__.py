@@ -18,8 +18,8 @@ from armctl.errors import ArmctlError, ConfigError, HardwareError, InputError
 __version__ = "0.1.0"
 
 _LAZY = {
-    "BatchResult": "armctl.kinematics.ik.batch",
-    "solve_batch": "armctl.kinematics.ik.batch",
+    "BatchResult": "armctl.kinematics.batch",
+    "solve_batch": "armctl.kinematics.batch",
     "Problem": "armctl.kinematics.records",
     "Result": "armctl.kinematics.records",
     "solve": "armctl.kinematics.solve",

@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from armctl.kinematics.batch import solve_batch
 from armctl.kinematics.fk import forward
-from armctl.kinematics.ik.batch import solve_batch
 from armctl.kinematics.model import Arm
 from armctl.kinematics.settings import METHODS, SolverSettings
 from armctl.kinematics.solve import Problem, solve

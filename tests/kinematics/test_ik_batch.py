@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from armctl.kinematics.batch import seed_reference, solve_batch
 from armctl.kinematics.fk import forward
 from armctl.kinematics.ik import kernel
-from armctl.kinematics.ik.batch import seed_reference, solve_batch
 from armctl.kinematics.model import Arm
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.solve import solve_free

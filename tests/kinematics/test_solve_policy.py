@@ -237,3 +237,18 @@ def test_kinematics_imports_run_one_way_model_ik_avoidance_planning_solve() -> N
     for file in (*files.values(), pkg / "solve.py"):
         lazy = {m for m, top in _imports(file) if not top}
         assert lazy <= kernel, (file, lazy)
+
+
+def test_the_engine_imports_nothing_above_it() -> None:
+    """model, numeric, fk, ik/ and clearance are the engine: they never import the policy
+    layers (free solve, batch, avoidance, planning, solve), even inside a function."""
+    pkg = ROOT / "armctl" / "kinematics"
+    engine = [*sorted((pkg / "ik").glob("*.py")),
+              *(pkg / f"{m}.py" for m in ("model", "numeric", "fk", "jacobian", "clearance",
+                                          "targets", "obstacles", "settings"))]
+    above = ("free", "batch", "avoidance", "planning", "solve", "records")
+    for file in engine:
+        for module, _ in _imports(file):
+            assert not any(module == f"armctl.kinematics.{a}" or
+                           module.startswith(f"armctl.kinematics.{a}.") for a in above), \
+                (file.name, module)

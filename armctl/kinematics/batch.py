@@ -15,6 +15,8 @@ from typing import NamedTuple
 import numpy as np
 
 from armctl.errors import InputError
+from armctl.kinematics.free import distance_bound, solve_free
+from armctl.kinematics.ik.loop import IKRun, iterate
 from armctl.kinematics.ik.two_link import _near, elbow_branches
 from armctl.kinematics.model import Arm
 from armctl.kinematics.settings import SolverSettings
@@ -53,7 +55,6 @@ def solve_batch(arm: Arm, targets: np.ndarray, q0: np.ndarray,
     `compiled=False` runs the numpy reference of the same algorithm.
     """
     from armctl.kinematics.ik import batch_kernel, kernel
-    from armctl.kinematics.solve import solve_free
 
     settings = settings or SolverSettings()
     xy = np.ascontiguousarray(targets, dtype=float)
@@ -140,8 +141,6 @@ def _seeded_reference(arm: Arm, q0: np.ndarray, target: tuple[float, float],
                       settings: SolverSettings):
     """One row of the seeded batch in the numpy loop: seed, iterate, and the unseeded solve
     from q0 when the seeded run is left farther away than the geometry forces."""
-    from armctl.kinematics.ik.loop import IKRun, iterate
-    from armctl.kinematics.solve import distance_bound, solve_free
 
     goal = [Target(arm.n - 1, target)]
     run = iterate(arm, seed_reference(arm, q0, target), goal, settings, compiled=False)
