@@ -7,6 +7,7 @@ out of time) and what to say about it is a policy on top of them, read off the c
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -19,6 +20,14 @@ if TYPE_CHECKING:
 
 # A command moving slower than this (rad/s, every joint) is at rest.
 REST_SPEED = 1e-3
+# Creeping: near an obstacle (clearance under CREEP_CLEARANCE x margin) and still far from the
+# target (over CREEP_FAR x tolerance), the error fell by less than CREEP_PROGRESS of itself over
+# the last `stall_s` worth of cycles. At that pace the target is more than ten such windows
+# away: the local IK is sliding along the margin of an obstacle it cannot get past, and the
+# planner is asked at once instead of after the arm has crept to rest.
+CREEP_CLEARANCE = 1.5
+CREEP_FAR = 10.0
+CREEP_PROGRESS = 0.05
 
 
 class MoveResult(NamedTuple):
@@ -39,9 +48,11 @@ def move_to(ctl: Controller, targets: Sequence[Target], tolerance: float, *,
     time; an outcome, not an exception, for a target the arm cannot reach.
 
     When the local IK stalls short of the target (pressed against an obstacle: a local
-    minimum), the planner is asked once for a collision-free joint-space path; the loop follows
-    it (straight joint-space segments, each one clearance-checked by the planner) and then
-    settles on the target with the IK again."""
+    minimum) or creeps along an obstacle's margin (`CREEP_PROGRESS`; counted in cycles, never
+    in seconds, so the decision is the same on any machine), the planner is asked once for a
+    collision-free joint-space path; the loop follows it (`Controller.cycle`) and then settles
+    on the target with the IK again. A plan asked for while the arm still crept and found
+    nothing leaves the IK to go on; the move then ends at its stall."""
     ctl.set_targets(targets)
     if ctl.q_cmd is None:
         ctl.start()
@@ -51,6 +62,9 @@ def move_to(ctl: Controller, targets: Sequence[Target], tolerance: float, *,
     best_at = t_start
     min_clear = math.inf
     planned = not (plan and ctl.obstacles and ctl.settings.avoidance != "none")
+    no_path = False  # a plan was asked for and found nothing
+    window = max(1, round(stall_s / ctl.period))
+    errors: deque[float] = deque(maxlen=window + 1)  # the last cycles' errors, IK driving
 
     def result(reached: bool, reason: str, cyc: Cycle) -> MoveResult:
         return MoveResult(reached, reason, cyc.present.copy(), cyc.tip, cyc.error, min_clear,
@@ -65,7 +79,25 @@ def move_to(ctl: Controller, targets: Sequence[Target], tolerance: float, *,
             return result(True, "", cyc)
         if cyc.error < best - max(tolerance * 0.1, 1e-6) or ctl.joint_path:
             best, best_at = min(best, cyc.error), cyc.t
+        if ctl.joint_path:
+            errors.clear()
+        else:
+            errors.append(cyc.error)
         at_rest = cyc.speed <= REST_SPEED
+        creeping = (not planned and len(errors) > window
+                    and cyc.clearance < ctl.settings.margin * CREEP_CLEARANCE
+                    and cyc.error > tolerance * CREEP_FAR
+                    and errors[0] - cyc.error < CREEP_PROGRESS * cyc.error)
+        if creeping:
+            planned = True
+            path = ctl.plan(tolerance, improve_on=cyc.error)
+            errors.clear()
+            if path is not None:
+                ctl.joint_path = path
+            else:
+                no_path = True
+            best_at = cyc.t
+            continue
         if at_rest and cyc.t - best_at >= stall_s:
             why = why_not(ctl, cyc)
             if not planned:
@@ -77,8 +109,9 @@ def move_to(ctl: Controller, targets: Sequence[Target], tolerance: float, *,
                     ctl.joint_path = path
                     best_at = cyc.t
                     continue
-                if not why.startswith(("out of reach", "blocked by joint limits")):
-                    why = f"{why}; the planner found no collision-free path either"
+                no_path = True
+            if no_path and not why.startswith(("out of reach", "blocked by joint limits")):
+                why = f"{why}; the planner found no collision-free path either"
             return result(False, why, cyc)
         if cyc.t - t_start >= timeout_s:
             return result(False, f"timed out after {timeout_s:g} s, {cyc.error * 1000:.1f} mm "
