@@ -6,10 +6,12 @@ Every cycle at ``control.rate_hz``:
 2. take one IK step toward the current targets with the configured avoidance. The step starts
    from the last *command*, not the reading: the command is the smooth reference the servos track
    a few ticks behind, and stepping from it keeps servo lag and encoder noise out of the IK;
-3. limit joint speed and acceleration (`armctl.control.limits`); if per-joint limiting would
-   leave the clearance the avoidance vetted, fall back to a uniformly shortened step on the IK's
-   own direction; a command that would close in on an obstacle past 0.8 of the margin is not
-   sent at all (the arm stops where it is and `stop_reason` says why);
+3. shape the motion (`armctl.control.motion`: Ruckig within max_speed, max_accel, max_jerk)
+   and guard it: where the command would come to rest if it braked from the new state is kept
+   outside the margin (the command brakes early enough, within the limits), and a step whose
+   command or stopping point would close in on an obstacle past 0.8 of the margin is refused
+   before it is sent: the command brakes from the last accepted state instead, within the
+   limits, and `stop_reason` says why;
 4. write the goals (one GroupSyncWrite, clamped by the HAL to the calibrated range) — this also
    feeds the bus watchdog — and append the cycle to the log.
 
@@ -42,7 +44,7 @@ import numpy as np
 from armctl.clock import Clock
 from armctl.control.limits import MotionLimits
 from armctl.control.log import CycleLog, cycle_record
-from armctl.control.motion import Shaper, Step
+from armctl.control.motion import Shaper
 from armctl.control.move import REST_SPEED, MoveResult, move_to
 from armctl.control.planner import PlannerWorker
 from armctl.control.rate import LoopStats, Pacer
@@ -343,7 +345,9 @@ class Controller:
         check_in_range(q, self.lower, self.upper, self.arm.names)
         t_read = time.perf_counter()
         shaper = self._shaper
-        if self.holding or not (self.targets or self.joint_path):
+        before = shaper.state()
+        braking = self.holding or not (self.targets or self.joint_path)
+        if braking:
             t_ik = t_read
             step = shaper.brake()
         elif self.joint_path:
@@ -354,39 +358,39 @@ class Controller:
         else:
             goal = np.asarray(self._solver(self.q_cmd, self.targets), dtype=float)
             t_ik = time.perf_counter()
-            before = shaper.state()
             step = shaper.toward(goal)
         t_shape = time.perf_counter()
         clearance = math.inf
         refused = False
         if self._clearance is not None:
-            clearance = self._clearance(step.q)
-            if not (self.holding or self.joint_path):
+            clear = self._clearance
+            clearance = clear(step.q)
+            now = clear(self.q_cmd)
+            # Where braking from this step would come to rest: the step is only as safe as the
+            # stop it still allows. On a planned path that stop is on the segment, short of
+            # its end (the brake is phase-synchronised), where the planner checked clearance.
+            ahead = min(clearance, clear(shaper.stopping_point()))
+            if not braking and ahead < self.settings.margin * GUARD_FRACTION and ahead < now:
+                # The last resort, whatever the avoidance mode or the operator does: a step
+                # whose command or stopping point closes in past the guard is refused before
+                # it is sent, and the command brakes from the last accepted state instead,
+                # within the limits, toward the stopping point that state was accepted with.
+                shaper.restore(before)
+                step = shaper.brake()
+                clearance = clear(step.q)
+                self.refusals += 1
+                refused = True
+                self.stop_reason = (f"stopping {now * 1000:.1f} mm from an obstacle: the next "
+                                    "command would have closed in further")
+            elif not (braking or self.joint_path) and ahead < self.settings.margin \
+                    and ahead < now:
                 # The IK vetted the straight step to its goal; the jerk-limited command cannot
-                # turn onto it at once and could carry the arm inside the margin. Where braking
-                # from this command would come to rest is kept outside it too, so the command
-                # brakes (within the limits) early enough, and the IK steers again from there.
-                ahead = min(clearance, self._clearance(shaper.stopping_point()))
-                if ahead < self.settings.margin:
-                    now = self._clearance(self.q_cmd)
-                    if ahead < now:
-                        shaper.restore(before)
-                        step = shaper.brake()
-                        clearance = self._clearance(step.q)
-            if clearance < self.settings.margin * GUARD_FRACTION:
-                now = self._clearance(self.q_cmd)
-                if clearance < now:
-                    # Refuse the command: stay where the last one put the arm. Whatever the
-                    # avoidance mode or the operator does, a command that closes in on an
-                    # obstacle past the guard is never sent.
-                    shaper.reset(self.q_cmd)
-                    step = Step(self.q_cmd.copy(), np.zeros(self.arm.n), np.zeros(self.arm.n),
-                                True)
-                    clearance = now
-                    self.refusals += 1
-                    refused = True
-                    self.stop_reason = (f"stopped {now * 1000:.1f} mm from an obstacle: the "
-                                        "next command would have closed in further")
+                # turn onto it at once and could carry the arm inside the margin. Keeping the
+                # stopping point outside it makes the command brake (within the limits) early
+                # enough, and the IK steers again from there.
+                shaper.restore(before)
+                step = shaper.brake()
+                clearance = clear(step.q)
         t_guard = time.perf_counter()
         sent = np.asarray(self.joints.write_goals(step.q), dtype=float)
         t_write = time.perf_counter()

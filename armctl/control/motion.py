@@ -81,6 +81,7 @@ class Shaper:
         self._brake_in.max_acceleration = self._in.max_acceleration
         self._brake_in.max_jerk = self._in.max_jerk
         self._brake_in.control_interface = ControlInterface.Velocity
+        self._brake_in.synchronization = Synchronization.Phase
         self._brake_traj = Trajectory(n)
         self._otg1 = Ruckig(1, dt)
         self._in1 = InputParameter(1)
@@ -180,8 +181,11 @@ class Shaper:
         return Step(q, v, a, False)
 
     def brake(self) -> Step:
+        """Phase-synchronised: a command moving along a straight line (a planner's segment)
+        stops on that line, at the point `stopping_point` predicted, never further than the
+        segment's end that its own trajectory was braking for."""
         self._seg = None
-        return self._update(None, Synchronization.Time, ControlInterface.Velocity)
+        return self._update(None, Synchronization.Phase, ControlInterface.Velocity)
 
     def _update(self, goal: np.ndarray | None, sync: Synchronization,
                 interface: ControlInterface) -> Step:

@@ -123,10 +123,73 @@ def test_the_teleop_stream_keeps_the_limits_too(tmp_path):
                 t.press(rng.choice(keys))
             t.tick()
     cycles = [r for r in read_log(log) if "cycle" in r]
-    assert not [r for r in cycles if "refused" in r]  # the guard never had to stop it dead
-    q = np.array([r["command"] for r in cycles])
+    # A key changing the target while a planned path runs fast past a post can make the IK's
+    # next step unsafe to stop from: the guard refuses it and brakes, within the limits below.
+    assert_within_limits(np.array([r["command"] for r in cycles]), c)
+
+
+def assert_within_limits(q: np.ndarray, c) -> None:
+    """The commanded stream `q` (one row a cycle) within max_speed and max_accel over 50 ms
+    windows and max_jerk over 100 ms windows, one tick of rounding allowed."""
     dt = 1.0 / c.rate_hz
     tick = 2 * math.pi / 4096
     for w, limit, power in ((5, c.max_speed, 1), (5, c.max_accel, 2), (10, c.max_jerk, 3)):
         rates = window_rates(q, dt, w)[power - 1]
-        assert np.max(np.abs(rates)) <= limit + (2 ** power) * tick / (w * dt) ** power
+        assert np.max(np.abs(rates)) <= limit + (2 ** power) * tick / (w * dt) ** power, power
+
+
+@pytest.mark.parametrize("avoidance", ["none", "constraint"])
+def test_keys_held_toward_a_post_stop_within_the_limits_outside_the_guard(tmp_path, avoidance):
+    """The target driven hard at a post (the largest step, a key pressed every cycle, avoidance
+    off or on): the arm stops short, braking within max_speed/max_accel/max_jerk, and neither
+    the command nor the arm ever comes within 0.8 x margin of it."""
+    from armctl.control.teleop import STEPS, Teleop
+    from armctl.kinematics.fk import forward
+
+    log = tmp_path / "held.jsonl"
+    config = default_config()
+    c = config.control
+    with session(config, "sim", log_path=log) as ctl:
+        ctl.move_to([Target(2, (0.08, 0.06))], c.tolerance)
+        t = Teleop(ctl, config.home(), tolerance=c.tolerance)
+        if avoidance == "none":
+            t.press("o")
+        t.state = replace(t.state, step_index=len(STEPS) - 1)
+        clear, present = [], []
+        for _ in range(150):
+            t.press("right")  # at (0.16, 0.06): the first post, 25 mm radius
+            cyc = t.tick()
+            clear.append(ctl.last.clearance)
+            present.append(ctl.last.present_clearance)
+        tip = forward(ctl.arm, ctl.last.present).tips[-1]
+    records = [r for r in read_log(log) if "cycle" in r]
+    assert tip[0] < 0.16 - 0.025  # stopped short of the post, not past it
+    assert min(clear) >= 0.8 * c.margin  # every command sent
+    assert min(present) >= 0.8 * c.margin - 0.001  # the servos a tick or so behind
+    assert_within_limits(np.array([r["command"] for r in records]), c)
+    assert cyc.speed < 1e-3  # at rest at the end
+
+
+def test_a_path_that_runs_into_a_post_is_braked_within_the_limits_outside_the_guard(tmp_path):
+    """The last resort: a joint path straight through a post (a planner bug, a post that
+    moved) followed at full speed. The guard refuses the step whose stopping point would cut
+    past 0.8 x margin and brakes from the last accepted state: no command inside it, and no
+    instant stop that breaks the acceleration limit."""
+    from armctl.kinematics.solve import Problem, solve
+
+    log = tmp_path / "through.jsonl"
+    config = default_config()
+    c = config.control
+    with session(config, "sim", log_path=log) as ctl:
+        ctl.move_to([Target(2, (0.08, 0.06))], c.tolerance)
+        free = solve(Problem(ctl.arm, tuple(ctl.q_cmd.tolist()), (Target(2, (0.215, 0.06)),),
+                             ctl.settings, (), "behind the post"))
+        assert free.status == "reached"
+        ctl.joint_path = [np.asarray(free.q)]
+        cycles = [ctl.cycle() for _ in range(150)]
+        refusals = ctl.refusals
+    assert refusals > 0  # the guard had to act
+    assert cycles[-1].speed < 1e-3  # and the arm came to rest short of the post
+    assert min(cyc.clearance for cyc in cycles) >= 0.8 * c.margin
+    assert min(cyc.present_clearance for cyc in cycles) >= 0.8 * c.margin - 0.001
+    assert_within_limits(np.array([r["command"] for r in read_log(log) if "cycle" in r]), c)
