@@ -46,13 +46,14 @@ from armctl.control.limits import MotionLimits
 from armctl.control.log import CycleLog, cycle_record
 from armctl.control.motion import Shaper
 from armctl.control.move import REST_SPEED, MoveResult, move_to
-from armctl.control.planner import PlannerWorker
+from armctl.control.planner import PLAN_TIME_LIMIT_S, Planner, PlannerWorker
 from armctl.control.rate import LoopStats, Pacer
 from armctl.control.safety import check_in_range, target_breach
 from armctl.control.warmup import Clearance, Solver, planner_warmup, warm_cycle
 from armctl.errors import InputError, SafetyStop
 from armctl.kinematics.model import Arm
 from armctl.kinematics.obstacles import Obstacle
+from armctl.kinematics.records import Result
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import Target, resolve_holds, wrap_angle
 
@@ -227,6 +228,8 @@ class Controller:
         solver: Solver | None = None,
         clearance: Clearance | None = None,
         watchdog_s: float | None = 0.5,
+        planner: Planner | None = None,
+        plan_time_limit_s: float | None = PLAN_TIME_LIMIT_S,
     ) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise InputError(f"control.rate_hz: must be > 0, got {rate_hz}")
@@ -249,7 +252,10 @@ class Controller:
         self.watchdog_s = watchdog_s
         self.refusals = 0  # commands refused by the clearance guard
         self.stop_reason = ""  # the last refusal, for the screen and the log
-        self._planner = PlannerWorker()
+        self._planner: Planner = planner if planner is not None else PlannerWorker()
+        # On a wall clock only: see `armctl.control.planner`.
+        self.plan_time_limit_s = plan_time_limit_s
+        self.last_plan: Result | None = None  # the planner's last answer (`cut_short` and all)
         self._shaper = Shaper(self.limits, self.period, self.lower, self.upper)
         self._pacer = Pacer(self.clock, self.period)
         self.targets: tuple[Target, ...] = ()
@@ -472,7 +478,7 @@ class Controller:
             return
         problem = planner_warmup(self.arm, self.obstacles, self.settings, self.q_cmd)
         if problem is not None:
-            self._planner.submit(problem)
+            self._planner.submit(problem, self.plan_time_limit_s)
 
     def close(self) -> None:
         """Stop the planner's worker (a plan still running is abandoned)."""
@@ -494,7 +500,9 @@ class Controller:
         `improve_on` (the error where the arm stopped), a path to the closest reachable pose of
         an unreachable target counts too when it ends nearer than that. On a wall clock the loop
         keeps cycling (braking, holding, feeding the watchdog) while the planner thinks in its
-        worker process; on simulated time it is computed in line."""
+        worker process, for at most `plan_time_limit_s` of wall time (then the result is
+        `cut_short`: `last_plan` and the log's plan record say so); on simulated time it is
+        computed in line, uncapped."""
         from armctl.kinematics.solve import Problem, solve
 
         assert self.q_cmd is not None
@@ -506,7 +514,7 @@ class Controller:
         if self.clock.simulated:
             result = solve(problem, path=True)
         else:
-            future = self._planner.submit(problem)
+            future = self._planner.submit(problem, self.plan_time_limit_s)
             holding, self.holding = self.holding, True
             try:
                 while not future.done():
@@ -514,8 +522,9 @@ class Controller:
             finally:
                 self.holding = holding
             result = future.result()
+        self.last_plan = result
         self.log_event("plan", status=result.status, waypoints=0 if result.path is None
-                       else len(result.path))
+                       else len(result.path), cut_short=result.cut_short)
         nearer = (improve_on is not None and result.status == "unreachable"
                   and result.error < improve_on - max(tolerance, 1e-3))
         if (result.status != "reached" and not nearer) or result.path is None \

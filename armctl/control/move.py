@@ -110,7 +110,10 @@ def move_to(ctl: Controller, targets: Sequence[Target], tolerance: float, *,
                     best_at = cyc.t
                     continue
                 no_path = True
-            if no_path and not why.startswith(("out of reach", "blocked by joint limits")):
+            if no_path and ctl.last_plan is not None and ctl.last_plan.cut_short:
+                why = (f"{why}; the planner was cut short after {ctl.plan_time_limit_s:g} s "
+                       "(wall clock) without a collision-free path")
+            elif no_path and not why.startswith(("out of reach", "blocked by joint limits")):
                 why = f"{why}; the planner found no collision-free path either"
             return result(False, why, cyc)
         if cyc.t - t_start >= timeout_s:

@@ -10,7 +10,11 @@ SIGKILL when its parent dies (``prctl(PR_SET_PDEATHSIG)``), so it never outlives
 controller, however that ends.
 
 On simulated time there is nothing to keep alive while the planner thinks: `PlannerWorker` is
-only used on a wall clock.
+only used on a wall clock. There the plan gets a wall-clock cap (`PLAN_TIME_LIMIT_S`, passed as
+`solve`'s explicit ``time_limit``, the only way a result may depend on time): a plan is seconds
+of work on a loaded host, and a loop that holds the arm still for longer than that serves no
+one; the result then says ``cut_short`` and the loop says so. Simulated time never caps: the
+same move gives the same path on any machine.
 """
 
 from __future__ import annotations
@@ -22,12 +26,15 @@ import multiprocessing
 import os
 import signal
 import sys
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 if TYPE_CHECKING:
     from armctl.kinematics.solve import Problem, Result
 
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+# Wall-clock seconds a plan may run while the loop holds the arm (the default planner budget
+# takes well under a second on an idle 2-core host; four times that loaded).
+PLAN_TIME_LIMIT_S = 2.0
 
 
 def _die_with(parent: int) -> None:
@@ -42,10 +49,19 @@ def _die_with(parent: int) -> None:
         os._exit(0)
 
 
-def _solve(problem: Problem) -> Result:
+def _solve(problem: Problem, time_limit: float | None) -> Result:
     from armctl.kinematics.solve import solve
 
-    return solve(problem, path=True)
+    return solve(problem, path=True, time_limit=time_limit)
+
+
+class Planner(Protocol):
+    """What the controller needs of its planner on a wall clock: `PlannerWorker`, or a stand-in
+    (a test's slow fake)."""
+
+    def submit(self, problem: Problem,
+               time_limit: float | None = None) -> concurrent.futures.Future[Result]: ...
+    def close(self) -> None: ...
 
 
 class PlannerWorker:
@@ -55,10 +71,12 @@ class PlannerWorker:
     def __init__(self) -> None:
         self._pool: concurrent.futures.ProcessPoolExecutor | None = None
 
-    def submit(self, problem: Problem) -> concurrent.futures.Future[Result]:
-        """Plan `problem` (``solve(problem, path=True)``) in the worker."""
+    def submit(self, problem: Problem,
+               time_limit: float | None = None) -> concurrent.futures.Future[Result]:
+        """Plan `problem` (``solve(problem, path=True, time_limit=time_limit)``) in the
+        worker."""
         if self._pool is not None:
-            return self._pool.submit(_solve, problem)
+            return self._pool.submit(_solve, problem, time_limit)
         self._pool = concurrent.futures.ProcessPoolExecutor(
             max_workers=1, mp_context=multiprocessing.get_context("spawn"),
             initializer=_die_with, initargs=(os.getpid(),))
@@ -70,7 +88,7 @@ class PlannerWorker:
         if masked:
             previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
-            return self._pool.submit(_solve, problem)
+            return self._pool.submit(_solve, problem, time_limit)
         finally:
             if masked:
                 signal.pthread_sigmask(signal.SIG_SETMASK, previous)
