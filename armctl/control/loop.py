@@ -44,7 +44,7 @@ import numpy as np
 from armctl.clock import Clock
 from armctl.control.limits import MotionLimits
 from armctl.control.log import CycleLog, cycle_record
-from armctl.control.motion import Shaper
+from armctl.control.motion import Shaper, Step
 from armctl.control.move import REST_SPEED, MoveResult, move_to
 from armctl.control.planner import PLAN_TIME_LIMIT_S, Planner, PlannerWorker
 from armctl.control.rate import LoopStats, Pacer
@@ -72,6 +72,11 @@ GUARD_FRACTION = 0.8
 # guard refusal, a host that stalls and resumes) is still moved to at a bounded speed instead of
 # at the motor's full one (Profile Velocity 0 would mean "as fast as it can", e-manual 112).
 SERVO_PROFILE_SLACK = 20.0
+# A planned path's waypoint is passed without stopping (when the lookahead finds it safe) once
+# the rest of the segment is within this factor of the command's stopping distance.
+BLEND_AT = 1.05
+# The lookahead's horizon: a turn must come to rest at the next waypoint within this many cycles.
+LOOKAHEAD_CYCLES = 3000
 
 
 class Joints(Protocol):
@@ -257,6 +262,10 @@ class Controller:
         self.plan_time_limit_s = plan_time_limit_s
         self.last_plan: Result | None = None  # the planner's last answer (`cut_short` and all)
         self._shaper = Shaper(self.limits, self.period, self.lower, self.upper)
+        # The path follower's lookahead copy, and the waypoints it tried and turned onto.
+        self._lookahead = Shaper(self.limits, self.period, self.lower, self.upper)
+        self._tried: np.ndarray | None = None
+        self._blended: np.ndarray | None = None
         self._pacer = Pacer(self.clock, self.period)
         self.targets: tuple[Target, ...] = ()
         self.joint_path: list[np.ndarray] = []  # planner waypoints being followed, next first
@@ -358,9 +367,7 @@ class Controller:
             step = shaper.brake()
         elif self.joint_path:
             t_ik = t_read
-            step = shaper.along(self.joint_path[0])
-            if step.arrived:
-                self.joint_path.pop(0)
+            step = self._follow(shaper)
         else:
             goal = np.asarray(self._solver(self.q_cmd, self.targets), dtype=float)
             t_ik = time.perf_counter()
@@ -420,6 +427,57 @@ class Controller:
         self.cycles += 1
         self._pacer.wait(cyc.work_s)
         return cyc
+
+    def _follow(self, shaper: Shaper) -> Step:
+        """One cycle along the planned path, passing a waypoint without stopping where that is
+        safe.
+
+        Coming to rest at every waypoint costs about a third of a second each. So once the
+        command starts braking for a waypoint (the rest of its segment no longer than where
+        braking now would stop it), the loop looks ahead once: it runs a copy of the shaper
+        from the command's state, turning toward the next waypoint (`Shaper.along` with
+        ``blend``), cycle by cycle to rest there, and checks every sample the loop would send
+        (clearance at least the margin) and its stopping point (outside the guard). Only when
+        all are safe does the command turn at once; otherwise it lands on the waypoint as
+        planned. The copy runs the same Ruckig calls on the same state as the loop will, so what
+        was checked is what is sent, and the guard checks each cycle again regardless."""
+        path = self.joint_path
+        goal = path[0]
+        step = shaper.along(goal, blend=goal is self._blended)
+        if step.arrived:
+            path.pop(0)
+            return step
+        if len(path) < 2 or goal is self._tried or self._clearance is None:
+            return step
+        if np.max(np.abs(step.velocity)) <= REST_SPEED:
+            return step
+        stop = shaper.stopping_point()
+        if np.linalg.norm(goal - step.q) > BLEND_AT * np.linalg.norm(stop - step.q):
+            return step
+        self._tried = goal
+        if self._safe_ahead(shaper.state(), path[1]):
+            path.pop(0)
+            self._blended = path[0]
+        return step
+
+    def _safe_ahead(self, state: tuple[list[float], list[float], list[float]],
+                    goal: np.ndarray) -> bool:
+        """Whether turning toward `goal` from `state` now keeps every command until rest there
+        at least the margin from the obstacles and every stopping point outside the guard."""
+        assert self._clearance is not None
+        clear = self._clearance
+        sim = self._lookahead
+        sim.restore(state)
+        margin = self.settings.margin
+        for _ in range(LOOKAHEAD_CYCLES):
+            step = sim.along(goal, blend=True)
+            if clear(step.q) < margin:
+                return False
+            if step.arrived:
+                return True
+            if clear(sim.stopping_point()) < margin * GUARD_FRACTION:
+                return False
+        return False
 
     def run(self, cycles: int) -> Cycle | None:
         """Run `cycles` cycles toward the current targets; the last one (None for 0)."""

@@ -15,6 +15,7 @@ Three ways to follow a goal:
 - `along(goal)`: a planner waypoint: one Ruckig trajectory of the distance along the straight
   joint-space segment to it (with the limits of the joint that binds first along that
   direction), so the command stays exactly on the segment the planner checked for clearance;
+  with ``blend``, the next waypoint from the motion the command has, without stopping;
 - `brake()`: come to rest as fast as the limits allow (the velocity interface: no going back to
   the position where the stop was asked for).
 
@@ -75,6 +76,7 @@ class Shaper:
         # The segment `along` is on: its start, unit direction, length, goal, and the 1-D
         # trajectory of the distance travelled along it.
         self._seg: tuple[np.ndarray, np.ndarray, float, np.ndarray] | None = None
+        self._goal: np.ndarray | None = None  # a blended waypoint, followed per joint
         self._brake_otg = Ruckig(n)
         self._brake_in = InputParameter(n)
         self._brake_in.max_velocity = self._in.max_velocity
@@ -93,7 +95,7 @@ class Shaper:
         self._q = np.clip(np.asarray(q, dtype=float), self.lower, self.upper).tolist()
         self._v = list(self._zero)
         self._a = list(self._zero)
-        self._seg = None
+        self._seg = self._goal = None
 
     def state(self) -> tuple[list[float], list[float], list[float]]:
         """The command's position, velocity and acceleration, to `restore` after a step that
@@ -102,7 +104,7 @@ class Shaper:
 
     def restore(self, state: tuple[list[float], list[float], list[float]]) -> None:
         self._q, self._v, self._a = state
-        self._seg = None
+        self._seg = self._goal = None
 
     def stopping_point(self) -> np.ndarray:
         """Where the command would come to rest if it braked from now on (`brake`): the loop
@@ -129,11 +131,29 @@ class Shaper:
         return np.array(self._v)
 
     def toward(self, goal: np.ndarray) -> Step:
-        self._seg = None
+        self._seg = self._goal = None
         return self._update(goal, Synchronization.Time, ControlInterface.Position)
 
-    def along(self, goal: np.ndarray) -> Step:
+    def along(self, goal: np.ndarray, *, blend: bool = False) -> Step:
+        """A planner's segment to `goal`: from rest, one Ruckig trajectory of the distance along
+        the straight joint-space segment (with the limits of the joint that binds first along
+        that direction), so the command stays exactly on the segment the planner checked and
+        lands on its end. A new goal asked for on the move first brakes to rest, within the
+        limits, unless `blend`: then the command turns toward the goal from the motion it has
+        (a waypoint passed without stopping; the caller has checked that curve ahead,
+        `Controller`'s lookahead) and follows it per joint, time-synchronised."""
         goal = np.clip(goal, self.lower, self.upper)
+        if blend and not np.array_equal(self._goal, goal) and (
+                self._seg is None or not np.array_equal(self._seg[3], goal)):
+            self._seg = None
+            self._goal = goal
+        if self._goal is not None and np.array_equal(self._goal, goal):
+            step = self._update(goal, Synchronization.Time, ControlInterface.Position)
+            if step.arrived:
+                self._goal = None
+                self._q = goal.tolist()
+                return step._replace(q=goal.copy())
+            return step
         seg = self._seg
         if seg is None or not np.array_equal(seg[3], goal):
             if max(map(abs, self._v)) > REST_V or max(map(abs, self._a)) > REST_A:
@@ -184,7 +204,7 @@ class Shaper:
         """Phase-synchronised: a command moving along a straight line (a planner's segment)
         stops on that line, at the point `stopping_point` predicted, never further than the
         segment's end that its own trajectory was braking for."""
-        self._seg = None
+        self._seg = self._goal = None
         return self._update(None, Synchronization.Phase, ControlInterface.Velocity)
 
     def _update(self, goal: np.ndarray | None, sync: Synchronization,
