@@ -75,8 +75,10 @@ SERVO_PROFILE_SLACK = 20.0
 # A planned path's waypoint is passed without stopping (when the lookahead finds it safe) once
 # the rest of the segment is within this factor of the command's stopping distance.
 BLEND_AT = 1.05
-# The lookahead's horizon: a turn must come to rest at the next waypoint within this many cycles.
-LOOKAHEAD_CYCLES = 3000
+# The lookahead's horizon (s of arm time, counted in cycles): a turn must come to rest at the
+# next waypoint within it, or the command lands on the waypoint as planned. It bounds the
+# lookahead's host cost: ~17 µs a cycle looked ahead, once per waypoint.
+LOOKAHEAD_S = 2.0
 
 
 class Joints(Protocol):
@@ -469,7 +471,7 @@ class Controller:
         sim = self._lookahead
         sim.restore(state)
         margin = self.settings.margin
-        for _ in range(LOOKAHEAD_CYCLES):
+        for _ in range(max(1, round(LOOKAHEAD_S / self.period))):
             step = sim.along(goal, blend=True)
             if clear(step.q) < margin:
                 return False

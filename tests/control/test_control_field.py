@@ -193,3 +193,23 @@ def test_a_path_that_runs_into_a_post_is_braked_within_the_limits_outside_the_gu
     assert min(cyc.clearance for cyc in cycles) >= 0.8 * c.margin
     assert min(cyc.present_clearance for cyc in cycles) >= 0.8 * c.margin - 0.001
     assert_within_limits(np.array([r["command"] for r in read_log(log) if "cycle" in r]), c)
+
+
+def test_a_planned_detour_passes_its_waypoints_without_stopping():
+    """Behind a post from home: the planner's path is followed without coming to rest at its
+    waypoints (each turn checked ahead, the margin kept), so the move takes under half the
+    9.1 s of arm time it took when the arm stopped at every waypoint."""
+    from armctl.control.move import REST_SPEED
+
+    config = default_config()
+    c = config.control
+    with session(config, "sim") as ctl:
+        rows: list[tuple[int, float]] = []
+        result = ctl.move_to([Target(2, (-0.1, 0.15))], c.tolerance,
+                             on_cycle=lambda cyc: rows.append((len(ctl.joint_path), cyc.speed)))
+    assert result.reached, result.reason
+    following = [speed for waypoints, speed in rows if waypoints]
+    assert len(following) > 100  # a detour was planned and followed
+    assert not [s for s in following if s <= REST_SPEED]  # and never came to rest on the way
+    assert result.min_clearance >= c.margin - 1e-5
+    assert result.elapsed_s < 4.6  # simulated time: the same on any machine
