@@ -59,10 +59,11 @@ from armctl.kinematics.targets import Target, resolve_holds, wrap_angle
 
 # A command this far (rad, max-norm) from the reading means the servos are still catching up.
 TRACKING_TOLERANCE = 0.01
-# Commands that would take the clearance below this fraction of the margin (and closer than the
-# arm already is) are refused. The avoidance keeps the full margin and the loop brakes before a
-# command cuts inside it; this guards every other case (avoidance switched off in teleop, a
-# brake that cannot stop in time).
+# Steps whose command or stopping point would take the clearance below this fraction of the
+# margin (and closer than the arm already is) are refused: the command brakes, within the limits,
+# from the last accepted state, whose stopping point was checked when it was accepted. The
+# avoidance keeps the full margin and the loop brakes before the stopping point cuts inside it;
+# this guards every other case (avoidance off in teleop, a path that turned out unsafe).
 GUARD_FRACTION = 0.8
 # The servos' own Profile Velocity/Acceleration when the host shapes the motion: this much looser
 # than the loop's limits, never off. The host's Ruckig stream is already time-optimal within the

@@ -19,8 +19,8 @@ Three ways to follow a goal:
 - `brake()`: come to rest as fast as the limits allow (the velocity interface: no going back to
   the position where the stop was asked for).
 
-The only way around the limits is `reset(q)`: the clearance guard's emergency stop (the command
-stays where it was, at rest), torque coming back on, or an arm moved by hand.
+The only way around the limits is `reset(q)`: torque coming back on, or an arm moved by hand.
+Even the clearance guard's last-resort stop is a `brake` (see `armctl.control.loop`).
 """
 
 from __future__ import annotations
