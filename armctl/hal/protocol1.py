@@ -1,7 +1,7 @@
 """Protocol 1.0 servos (AX-12A, AX-18A, MX-28/64/106 in Protocol 1.0) behind the same HAL.
 
-Why: Protocol 1.0 and 2.0 are two framings of one servo model (DESIGN.md), so the bus policy
-(bounded retries, one-line errors naming the servo) and the joint-level arm (clamped goals,
+Why: Protocol 1.0 and 2.0 are two framings of one servo model (docs/architecture.md), so the bus
+policy (bounded retries, one-line errors naming the servo) and the joint-level arm (clamped goals,
 goal := present before torque on, NaN refused, range check) are `armctl.hal.bus.Bus` and
 `armctl.hal.arm.JointArm`; this module holds only what Protocol 1.0 does differently, through
 the SDK's own `Protocol1PacketHandler`, `GroupSyncWrite` and `GroupBulkRead`:
