@@ -394,6 +394,7 @@ class Controller:
                 shaper.restore(before)
                 step = shaper.brake()
                 clearance = clear(step.q)
+                self._blended = None  # a path goes on from rest, on its straight segment
                 self.refusals += 1
                 refused = True
                 self.stop_reason = (f"stopping {now * 1000:.1f} mm from an obstacle: the next "
