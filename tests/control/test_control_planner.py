@@ -78,3 +78,24 @@ def test_simulated_time_plans_uncapped_and_in_line():
         ctl.plan_to([Target(2, (-0.1, 0.15))], config.control.tolerance)
         assert ctl.last_plan is not None
         assert ctl.last_plan.status == "reached" and not ctl.last_plan.cut_short
+
+
+def test_an_ik_creeping_along_a_post_asks_the_planner_before_it_comes_to_rest():
+    """From home toward a point behind a post the IK slides along the post's margin, making
+    millimetres a second: the planner is asked while the arm still moves. When it finds
+    nothing, the IK goes on and the move ends at its stall, saying both."""
+    from armctl.control.move import REST_SPEED
+
+    config = default_config()
+    with session(config, "sim") as ctl:
+        asked: list[float] = []
+
+        def no_path(tolerance: float, improve_on: float | None = None) -> None:
+            asked.append(ctl.last.speed)
+
+        ctl.plan = no_path  # type: ignore[method-assign]
+        result = ctl.move_to([Target(2, (-0.1, 0.15))], config.control.tolerance)
+    assert len(asked) == 1 and asked[0] > REST_SPEED
+    assert not result.reached
+    assert result.reason.endswith("the planner found no collision-free path either")
+    assert result.elapsed_s < 10  # arm time: the creep, the stall, no timeout
