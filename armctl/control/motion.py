@@ -203,7 +203,9 @@ class Shaper:
     def brake(self) -> Step:
         """Phase-synchronised: a command moving along a straight line (a planner's segment)
         stops on that line, at the point `stopping_point` predicted, never further than the
-        segment's end that its own trajectory was braking for."""
+        segment's end that its own trajectory was braking for. (Where the joints' limits make
+        that impossible, Ruckig falls back to time synchronisation: the guard still checks the
+        stopping point it predicts.)"""
         self._seg = self._goal = None
         return self._update(None, Synchronization.Phase, ControlInterface.Velocity)
 

@@ -158,3 +158,29 @@ def test_a_segment_asked_for_on_the_move_brakes_first_then_stays_on_its_line():
             break
     assert step.arrived and rest is not None
     within(np.array(path), limits)
+
+
+def test_blend_turns_to_the_next_waypoint_without_stopping_and_lands_on_it():
+    limits = MotionLimits.of(3, 1.5, 8.0, 50.0)
+    shaper = Shaper(limits, DT, LOWER, UPPER)
+    corner, end = np.array([1.0, 0.5, 0.0]), np.array([1.2, 1.5, -0.8])
+    path = [shaper.q]
+    for _ in range(1000):
+        step = shaper.along(corner)
+        path.append(step.q)
+        if np.linalg.norm(corner - step.q) < 0.2:
+            break
+    speeds = []
+    for _ in range(1000):
+        step = shaper.along(end, blend=True)
+        path.append(step.q)
+        speeds.append(np.max(np.abs(step.velocity)))
+        if step.arrived:
+            break
+    assert step.arrived
+    np.testing.assert_allclose(path[-1], end, atol=1e-9)
+    # It carried its motion into the turn (no braking to rest first) and only slowed to land.
+    assert speeds[0] > 1.0
+    peak = int(np.argmax(speeds))
+    assert np.all(np.diff(speeds[peak:]) <= 1e-9)
+    within(np.array(path), limits)
