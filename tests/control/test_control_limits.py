@@ -179,8 +179,9 @@ def test_blend_turns_to_the_next_waypoint_without_stopping_and_lands_on_it():
             break
     assert step.arrived
     np.testing.assert_allclose(path[-1], end, atol=1e-9)
-    # It carried its motion into the turn (no braking to rest first) and only slowed to land.
-    assert speeds[0] > 1.0
+    # It carried its motion through the turn (no braking to rest first, which takes it down to
+    # ~0 before speeding up again) and only slowed down to land.
     peak = int(np.argmax(speeds))
+    assert min(speeds[:peak + 1]) > 0.5
     assert np.all(np.diff(speeds[peak:]) <= 1e-9)
     within(np.array(path), limits)
