@@ -6,10 +6,12 @@ Every cycle at ``control.rate_hz``:
 2. take one IK step toward the current targets with the configured avoidance. The step starts
    from the last *command*, not the reading: the command is the smooth reference the servos track
    a few ticks behind, and stepping from it keeps servo lag and encoder noise out of the IK;
-3. limit joint speed and acceleration (`armctl.control.limits`); if per-joint limiting would
-   leave the clearance the avoidance vetted, fall back to a uniformly shortened step on the IK's
-   own direction; a command that would close in on an obstacle past 0.8 of the margin is not
-   sent at all (the arm stops where it is and `stop_reason` says why);
+3. shape the motion (`armctl.control.motion`: Ruckig within max_speed, max_accel, max_jerk)
+   and guard it: where the command would come to rest if it braked from the new state is kept
+   outside the margin (the command brakes early enough, within the limits), and a step whose
+   command or stopping point would close in on an obstacle past 0.8 of the margin is refused
+   before it is sent: the command brakes from the last accepted state instead, within the
+   limits, and `stop_reason` says why;
 4. write the goals (one GroupSyncWrite, clamped by the HAL to the calibrated range) — this also
    feeds the bus watchdog — and append the cycle to the log.
 
@@ -44,22 +46,24 @@ from armctl.control.limits import MotionLimits
 from armctl.control.log import CycleLog, cycle_record
 from armctl.control.motion import Shaper, Step
 from armctl.control.move import REST_SPEED, MoveResult, move_to
-from armctl.control.planner import PlannerWorker
+from armctl.control.planner import PLAN_TIME_LIMIT_S, Planner, PlannerWorker
 from armctl.control.rate import LoopStats, Pacer
 from armctl.control.safety import check_in_range, target_breach
 from armctl.control.warmup import Clearance, Solver, planner_warmup, warm_cycle
 from armctl.errors import InputError, SafetyStop
 from armctl.kinematics.model import Arm
 from armctl.kinematics.obstacles import Obstacle
+from armctl.kinematics.records import Result
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import Target, resolve_holds, wrap_angle
 
 # A command this far (rad, max-norm) from the reading means the servos are still catching up.
 TRACKING_TOLERANCE = 0.01
-# Commands that would take the clearance below this fraction of the margin (and closer than the
-# arm already is) are refused. The avoidance keeps the full margin and the loop brakes before a
-# command cuts inside it; this guards every other case (avoidance switched off in teleop, a
-# brake that cannot stop in time).
+# Steps whose command or stopping point would take the clearance below this fraction of the
+# margin (and closer than the arm already is) are refused: the command brakes, within the limits,
+# from the last accepted state, whose stopping point was checked when it was accepted. The
+# avoidance keeps the full margin and the loop brakes before the stopping point cuts inside it;
+# this guards every other case (avoidance off in teleop, a path that turned out unsafe).
 GUARD_FRACTION = 0.8
 # The servos' own Profile Velocity/Acceleration when the host shapes the motion: this much looser
 # than the loop's limits, never off. The host's Ruckig stream is already time-optimal within the
@@ -69,6 +73,13 @@ GUARD_FRACTION = 0.8
 # guard refusal, a host that stalls and resumes) is still moved to at a bounded speed instead of
 # at the motor's full one (Profile Velocity 0 would mean "as fast as it can", e-manual 112).
 SERVO_PROFILE_SLACK = 20.0
+# A planned path's waypoint is passed without stopping (when the lookahead finds it safe) once
+# the rest of the segment is within this factor of the command's stopping distance.
+BLEND_AT = 1.05
+# The lookahead's horizon (s of arm time, counted in cycles): a turn must come to rest at the
+# next waypoint within it, or the command lands on the waypoint as planned. It bounds the
+# lookahead's host cost: ~17 µs a cycle looked ahead, once per waypoint.
+LOOKAHEAD_S = 2.0
 
 
 class Joints(Protocol):
@@ -225,6 +236,8 @@ class Controller:
         solver: Solver | None = None,
         clearance: Clearance | None = None,
         watchdog_s: float | None = 0.5,
+        planner: Planner | None = None,
+        plan_time_limit_s: float | None = PLAN_TIME_LIMIT_S,
     ) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise InputError(f"control.rate_hz: must be > 0, got {rate_hz}")
@@ -247,8 +260,15 @@ class Controller:
         self.watchdog_s = watchdog_s
         self.refusals = 0  # commands refused by the clearance guard
         self.stop_reason = ""  # the last refusal, for the screen and the log
-        self._planner = PlannerWorker()
+        self._planner: Planner = planner if planner is not None else PlannerWorker()
+        # On a wall clock only: see `armctl.control.planner`.
+        self.plan_time_limit_s = plan_time_limit_s
+        self.last_plan: Result | None = None  # the planner's last answer (`cut_short` and all)
         self._shaper = Shaper(self.limits, self.period, self.lower, self.upper)
+        # The path follower's lookahead copy, and the waypoints it tried and turned onto.
+        self._lookahead = Shaper(self.limits, self.period, self.lower, self.upper)
+        self._tried: np.ndarray | None = None
+        self._blended: np.ndarray | None = None
         self._pacer = Pacer(self.clock, self.period)
         self.targets: tuple[Target, ...] = ()
         self.joint_path: list[np.ndarray] = []  # planner waypoints being followed, next first
@@ -343,50 +363,51 @@ class Controller:
         check_in_range(q, self.lower, self.upper, self.arm.names)
         t_read = time.perf_counter()
         shaper = self._shaper
-        if self.holding or not (self.targets or self.joint_path):
+        before = shaper.state()
+        braking = self.holding or not (self.targets or self.joint_path)
+        if braking:
             t_ik = t_read
             step = shaper.brake()
         elif self.joint_path:
             t_ik = t_read
-            step = shaper.along(self.joint_path[0])
-            if step.arrived:
-                self.joint_path.pop(0)
+            step = self._follow(shaper)
         else:
             goal = np.asarray(self._solver(self.q_cmd, self.targets), dtype=float)
             t_ik = time.perf_counter()
-            before = shaper.state()
             step = shaper.toward(goal)
         t_shape = time.perf_counter()
         clearance = math.inf
         refused = False
         if self._clearance is not None:
-            clearance = self._clearance(step.q)
-            if not (self.holding or self.joint_path):
+            clear = self._clearance
+            clearance = clear(step.q)
+            now = clear(self.q_cmd)
+            # Where braking from this step would come to rest: the step is only as safe as the
+            # stop it still allows. On a planned path that stop is on the segment, short of
+            # its end (the brake is phase-synchronised), where the planner checked clearance.
+            ahead = min(clearance, clear(shaper.stopping_point()))
+            if not braking and ahead < self.settings.margin * GUARD_FRACTION and ahead < now:
+                # The last resort, whatever the avoidance mode or the operator does: a step
+                # whose command or stopping point closes in past the guard is refused before
+                # it is sent, and the command brakes from the last accepted state instead,
+                # within the limits, toward the stopping point that state was accepted with.
+                shaper.restore(before)
+                step = shaper.brake()
+                clearance = clear(step.q)
+                self._blended = None  # a path goes on from rest, on its straight segment
+                self.refusals += 1
+                refused = True
+                self.stop_reason = (f"stopping {now * 1000:.1f} mm from an obstacle: the next "
+                                    "command would have closed in further")
+            elif not (braking or self.joint_path) and ahead < self.settings.margin \
+                    and ahead < now:
                 # The IK vetted the straight step to its goal; the jerk-limited command cannot
-                # turn onto it at once and could carry the arm inside the margin. Where braking
-                # from this command would come to rest is kept outside it too, so the command
-                # brakes (within the limits) early enough, and the IK steers again from there.
-                ahead = min(clearance, self._clearance(shaper.stopping_point()))
-                if ahead < self.settings.margin:
-                    now = self._clearance(self.q_cmd)
-                    if ahead < now:
-                        shaper.restore(before)
-                        step = shaper.brake()
-                        clearance = self._clearance(step.q)
-            if clearance < self.settings.margin * GUARD_FRACTION:
-                now = self._clearance(self.q_cmd)
-                if clearance < now:
-                    # Refuse the command: stay where the last one put the arm. Whatever the
-                    # avoidance mode or the operator does, a command that closes in on an
-                    # obstacle past the guard is never sent.
-                    shaper.reset(self.q_cmd)
-                    step = Step(self.q_cmd.copy(), np.zeros(self.arm.n), np.zeros(self.arm.n),
-                                True)
-                    clearance = now
-                    self.refusals += 1
-                    refused = True
-                    self.stop_reason = (f"stopped {now * 1000:.1f} mm from an obstacle: the "
-                                        "next command would have closed in further")
+                # turn onto it at once and could carry the arm inside the margin. Keeping the
+                # stopping point outside it makes the command brake (within the limits) early
+                # enough, and the IK steers again from there.
+                shaper.restore(before)
+                step = shaper.brake()
+                clearance = clear(step.q)
         t_guard = time.perf_counter()
         sent = np.asarray(self.joints.write_goals(step.q), dtype=float)
         t_write = time.perf_counter()
@@ -410,6 +431,57 @@ class Controller:
         self.cycles += 1
         self._pacer.wait(cyc.work_s)
         return cyc
+
+    def _follow(self, shaper: Shaper) -> Step:
+        """One cycle along the planned path, passing a waypoint without stopping where that is
+        safe.
+
+        Coming to rest at every waypoint costs about a third of a second each. So once the
+        command starts braking for a waypoint (the rest of its segment no longer than where
+        braking now would stop it), the loop looks ahead once: it runs a copy of the shaper
+        from the command's state, turning toward the next waypoint (`Shaper.along` with
+        ``blend``), cycle by cycle to rest there, and checks every sample the loop would send
+        (clearance at least the margin) and its stopping point (outside the guard). Only when
+        all are safe does the command turn at once; otherwise it lands on the waypoint as
+        planned. The copy runs the same Ruckig calls on the same state as the loop will, so what
+        was checked is what is sent, and the guard checks each cycle again regardless."""
+        path = self.joint_path
+        goal = path[0]
+        step = shaper.along(goal, blend=goal is self._blended)
+        if step.arrived:
+            path.pop(0)
+            return step
+        if len(path) < 2 or goal is self._tried or self._clearance is None:
+            return step
+        if np.max(np.abs(step.velocity)) <= REST_SPEED:
+            return step
+        stop = shaper.stopping_point()
+        if np.linalg.norm(goal - step.q) > BLEND_AT * np.linalg.norm(stop - step.q):
+            return step
+        self._tried = goal
+        if self._safe_ahead(shaper.state(), path[1]):
+            path.pop(0)
+            self._blended = path[0]
+        return step
+
+    def _safe_ahead(self, state: tuple[list[float], list[float], list[float]],
+                    goal: np.ndarray) -> bool:
+        """Whether turning toward `goal` from `state` now keeps every command until rest there
+        at least the margin from the obstacles and every stopping point outside the guard."""
+        assert self._clearance is not None
+        clear = self._clearance
+        sim = self._lookahead
+        sim.restore(state)
+        margin = self.settings.margin
+        for _ in range(max(1, round(LOOKAHEAD_S / self.period))):
+            step = sim.along(goal, blend=True)
+            if clear(step.q) < margin:
+                return False
+            if step.arrived:
+                return True
+            if clear(sim.stopping_point()) < margin * GUARD_FRACTION:
+                return False
+        return False
 
     def run(self, cycles: int) -> Cycle | None:
         """Run `cycles` cycles toward the current targets; the last one (None for 0)."""
@@ -474,7 +546,7 @@ class Controller:
             return
         problem = planner_warmup(self.arm, self.obstacles, self.settings, q)
         if problem is not None:
-            self._planner.submit(problem)
+            self._planner.submit(problem, self.plan_time_limit_s)
 
     def close(self) -> None:
         """Stop the planner's worker (a plan still running is abandoned)."""
@@ -496,7 +568,9 @@ class Controller:
         `improve_on` (the error where the arm stopped), a path to the closest reachable pose of
         an unreachable target counts too when it ends nearer than that. On a wall clock the loop
         keeps cycling (braking, holding, feeding the watchdog) while the planner thinks in its
-        worker process; on simulated time it is computed in line."""
+        worker process, for at most `plan_time_limit_s` of wall time (then the result is
+        `cut_short`: `last_plan` and the log's plan record say so); on simulated time it is
+        computed in line, uncapped."""
         from armctl.kinematics.solve import Problem, solve
 
         assert self.q_cmd is not None
@@ -508,7 +582,7 @@ class Controller:
         if self.clock.simulated:
             result = solve(problem, path=True)
         else:
-            future = self._planner.submit(problem)
+            future = self._planner.submit(problem, self.plan_time_limit_s)
             holding, self.holding = self.holding, True
             try:
                 while not future.done():
@@ -516,8 +590,9 @@ class Controller:
             finally:
                 self.holding = holding
             result = future.result()
+        self.last_plan = result
         self.log_event("plan", status=result.status, waypoints=0 if result.path is None
-                       else len(result.path))
+                       else len(result.path), cut_short=result.cut_short)
         nearer = (improve_on is not None and result.status == "unreachable"
                   and result.error < improve_on - max(tolerance, 1e-3))
         if (result.status != "reached" and not nearer) or result.path is None \
