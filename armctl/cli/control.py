@@ -104,12 +104,14 @@ def _near_enough(config: ArmConfig, x: float, y: float) -> None:
                          "are metres (0.15 for 150 mm)")
 
 
-def _report(verb: str, result, target: str, stats) -> int:
+def _report(verb: str, result, target: str, stats, oriented: bool = False) -> int:
     tip = result.tip
     clear = (f", clearance {result.min_clearance * 1000:.1f} mm"
              if math.isfinite(result.min_clearance) else "")
+    turn = (f", orientation error {result.orientation_error * 1000:.2f} mrad"
+            if oriented else "")
     print(f"{verb} {target}: tip ({tip[0]:.4f}, {tip[1]:.4f}) m, error "
-          f"{result.error * 1000:.2f} mm{clear}, {result.cycles} cycles, "
+          f"{result.error * 1000:.2f} mm{turn}{clear}, {result.cycles} cycles, "
           f"{result.elapsed_s:.2f} s")
     print(f"loop: {stats.rate_hz:.1f} Hz achieved, worst cycle {stats.worst_cycle_s * 1000:.2f} ms "
           f"(host), {stats.overruns} overruns")
@@ -138,7 +140,8 @@ def cmd_move(args: argparse.Namespace) -> int:
         target = Target(config.arm.n - 1, (args.x, args.y), orient)
         result = ctl.move_to([target], config.control.tolerance, timeout_s=args.timeout)
         stats = ctl.stats()
-    return _report("move", result, f"({args.x:.4f}, {args.y:.4f})", stats)
+    return _report("move", result, f"({args.x:.4f}, {args.y:.4f})", stats,
+                   oriented=orient is not None)
 
 
 def cmd_home(args: argparse.Namespace) -> int:

@@ -138,7 +138,8 @@ def cycle_record(cycle: Any, targets: Sequence[Any], holding: bool, refused: str
         "target": [[*(t.position or (None, None)), t.orientation] for t in targets],
         "holding": holding,
         "present": cycle.present, "command": cycle.command,
-        "tip": cycle.tip, "error": cycle.error, "clearance": cycle.clearance,
+        "tip": cycle.tip, "error": cycle.error, "orientation_error": cycle.orientation_error,
+        "clearance": cycle.clearance,
         "present_clearance": cycle.present_clearance,
         "work_ms": round(cycle.work_s * 1000, 4),
     }

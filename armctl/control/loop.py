@@ -157,10 +157,13 @@ def make_clearance(arm: Arm, obstacles: Sequence[Obstacle]) -> Clearance | None:
     return lambda q: clearance_at(geo, q)
 
 
-def tip_errors(arm: Arm, q: np.ndarray, targets: Sequence[Target]) -> tuple[float, np.ndarray]:
-    """The worst target error at `q` and the tip of the first target's link (of the last link
-    without targets). Plain floats: the same numbers as `forward` + `target_errors` in a few
-    microseconds instead of ~30, every cycle."""
+def tip_errors(arm: Arm, q: np.ndarray,
+               targets: Sequence[Target]) -> tuple[float, float, np.ndarray]:
+    """The worst position error (m) and the worst orientation error (rad; 0 without an
+    orientation target) at `q` — two quantities in two units, judged against their own
+    tolerances — and the tip of the first target's link (of the last link without targets).
+    Plain floats: the same numbers as `forward` + `free.split_errors` in a few microseconds
+    instead of ~30, every cycle."""
     qs = q.tolist()
     bx, by = arm.base
     angles: list[float] = []
@@ -173,16 +176,14 @@ def tip_errors(arm: Arm, q: np.ndarray, targets: Sequence[Target]) -> tuple[floa
             sx, sy = tips[link.parent]
         angles.append(a)
         tips.append((sx + link.length * math.cos(a), sy + link.length * math.sin(a)))
-    worst = 0.0
+    position = orientation = 0.0
     for t in targets:
-        err = 0.0
         tx, ty = tips[t.link]
         if t.position is not None:
-            err = math.hypot(t.position[0] - tx, t.position[1] - ty)
+            position = max(position, math.hypot(t.position[0] - tx, t.position[1] - ty))
         if t.orientation is not None:
-            err = max(err, abs(wrap_angle(t.orientation - angles[t.link])))
-        worst = max(worst, err)
-    return worst, np.array(tips[targets[0].link] if targets else tips[-1])
+            orientation = max(orientation, abs(wrap_angle(t.orientation - angles[t.link])))
+    return position, orientation, np.array(tips[targets[0].link] if targets else tips[-1])
 
 
 class Cycle(NamedTuple):
@@ -193,12 +194,13 @@ class Cycle(NamedTuple):
     present: np.ndarray  # rad
     command: np.ndarray  # rad, as sent (after the HAL's clamp)
     tip: np.ndarray  # present tip of the first target's link (m)
-    error: float  # worst target error at the present pose (m; rad for orientation)
+    error: float  # worst position error of the targets at the present pose (m)
     clearance: float  # of the command (m; inf without obstacles)
     present_clearance: float  # of the arm where it is (m; inf without obstacles)
     speed: float  # fastest commanded joint speed (rad/s)
     work_s: float  # host time spent in this cycle, bus included (s)
     timing: CycleTiming  # where that host time went
+    orientation_error: float = 0.0  # worst orientation error at the present pose (rad)
 
 
 class CycleTiming(NamedTuple):
@@ -415,13 +417,14 @@ class Controller:
         # (less than a tick per cycle) must still accelerate instead of rounding to nothing.
         self.q_cmd = step.q
         self.velocity = step.velocity
-        error, tip = tip_errors(self.arm, q, self.targets)
+        error, orientation_error, tip = tip_errors(self.arm, q, self.targets)
         present_clearance = self._clearance(q) if self._clearance is not None else math.inf
         done = time.perf_counter()
         timing = CycleTiming(t_read - started, t_ik - t_read, t_shape - t_ik,
                              t_guard - t_shape, t_write - t_guard)
         cyc = Cycle(self.cycles, t, q, sent, tip, error, clearance, present_clearance,
-                    max(abs(v) for v in self.velocity.tolist()), done - started, timing)
+                    max(abs(v) for v in self.velocity.tolist()), done - started, timing,
+                    orientation_error)
         self.last = cyc
         if self.log is not None:
             self.log.write(cycle_record(cyc, self.targets, self.holding,
@@ -502,11 +505,14 @@ class Controller:
         return self._pacer.stats()
 
     def settled(self, tolerance: float) -> bool:
-        """At the target within `tolerance`, the command at rest and the servos caught up."""
+        """At the target within `tolerance` (m; an orientation target within the solver's
+        `orientation_tolerance`, rad), the command at rest and the servos caught up."""
         c = self.last
         if c is None or self.q_cmd is None:
             return False
-        return (c.error <= tolerance and c.speed <= REST_SPEED
+        return (c.error <= tolerance
+                and c.orientation_error <= self.settings.orientation_tolerance
+                and c.speed <= REST_SPEED
                 and float(np.max(np.abs(c.present - c.command))) <= TRACKING_TOLERANCE)
 
     def move_to(self, targets: Sequence[Target], tolerance: float, *, timeout_s: float = 30.0,

@@ -34,6 +34,7 @@ from ruckig import (
     OutputParameter,
     Result,
     Ruckig,
+    RuckigError,
     Synchronization,
     Trajectory,
 )
@@ -116,8 +117,16 @@ class Shaper:
         inp.current_acceleration = self._a
         inp.target_velocity = self._zero
         inp.target_acceleration = self._zero
-        if self._brake_otg.calculate(inp, self._brake_traj) not in (Result.Working,
-                                                                    Result.Finished):
+        inp.synchronization = Synchronization.Phase
+        try:
+            result = self._brake_otg.calculate(inp, self._brake_traj)
+        except RuckigError:  # as in `_update`: phase synchronisation failed, time does not
+            inp.synchronization = Synchronization.Time
+            try:
+                result = self._brake_otg.calculate(inp, self._brake_traj)
+            except RuckigError:
+                result = Result.Error
+        if result not in (Result.Working, Result.Finished):
             return np.array(self._q)
         end = self._brake_traj.at_time(self._brake_traj.duration)[0]
         return np.clip(end, self.lower, self.upper)
@@ -224,7 +233,17 @@ class Shaper:
             inp.target_position = [min(max(g, lo[i]), hi[i]) for i, g in enumerate(goal.tolist())]
             inp.target_velocity = self._zero
         inp.target_acceleration = self._zero
-        result = self._otg.update(inp, out)
+        try:
+            result = self._otg.update(inp, out)
+        except RuckigError:
+            # Ruckig's phase synchronisation can fail numerically on a state it could brake
+            # from (seen: a brake at the joint limits); it then raises instead of falling back.
+            # Time synchronisation keeps every limit too, it only leaves the straight line.
+            inp.synchronization = Synchronization.Time
+            try:
+                result = self._otg.update(inp, out)
+            except RuckigError:
+                result = Result.Error
         if result not in (Result.Working, Result.Finished):
             raise SafetyStop(f"the motion generator refused the next step ({result.name}); "
                              "check control.max_speed, max_accel and max_jerk")

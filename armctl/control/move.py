@@ -39,6 +39,14 @@ class MoveResult(NamedTuple):
     min_clearance: float
     cycles: int
     elapsed_s: float
+    orientation_error: float = 0.0  # rad, at the end (0 without an orientation target)
+
+
+def progress_error(ctl: Controller, cyc: Cycle) -> float:
+    """One number (m) for "is the move still getting closer": the position error plus the arc
+    the orientation error sweeps at the arm's reach. For stall decisions only; the two errors
+    are reported and judged apart, each against its own tolerance."""
+    return cyc.error + cyc.orientation_error * ctl.arm.reach
 
 
 def move_to(ctl: Controller, targets: Sequence[Target], tolerance: float, *,
@@ -68,7 +76,7 @@ def move_to(ctl: Controller, targets: Sequence[Target], tolerance: float, *,
 
     def result(reached: bool, reason: str, cyc: Cycle) -> MoveResult:
         return MoveResult(reached, reason, cyc.present.copy(), cyc.tip, cyc.error, min_clear,
-                          ctl.cycles - first, ctl.clock.now() - t_start)
+                          ctl.cycles - first, ctl.clock.now() - t_start, cyc.orientation_error)
 
     while True:
         cyc = ctl.cycle()
@@ -77,17 +85,18 @@ def move_to(ctl: Controller, targets: Sequence[Target], tolerance: float, *,
             on_cycle(cyc)
         if ctl.settled(tolerance):
             return result(True, "", cyc)
-        if cyc.error < best - max(tolerance * 0.1, 1e-6) or ctl.joint_path:
-            best, best_at = min(best, cyc.error), cyc.t
+        progress = progress_error(ctl, cyc)
+        if progress < best - max(tolerance * 0.1, 1e-6) or ctl.joint_path:
+            best, best_at = min(best, progress), cyc.t
         if ctl.joint_path:
             errors.clear()
         else:
-            errors.append(cyc.error)
+            errors.append(progress)
         at_rest = cyc.speed <= REST_SPEED
         creeping = (not planned and len(errors) > window
                     and cyc.clearance < ctl.settings.margin * CREEP_CLEARANCE
-                    and cyc.error > tolerance * CREEP_FAR
-                    and errors[0] - cyc.error < CREEP_PROGRESS * cyc.error)
+                    and progress > tolerance * CREEP_FAR
+                    and errors[0] - progress < CREEP_PROGRESS * progress)
         if creeping:
             planned = True
             path = ctl.plan(tolerance, improve_on=cyc.error)
@@ -125,6 +134,8 @@ def why_not(ctl: Controller, cyc: Cycle) -> str:
     """Why the arm stopped short: out of reach, joint limits, an obstacle, or the IK stalled."""
     target = next((t for t in ctl.targets if t.position is not None), None)
     gap = f"{cyc.error * 1000:.1f} mm"
+    if cyc.orientation_error > ctl.settings.orientation_tolerance:
+        gap += f" and {cyc.orientation_error * 1000:.1f} mrad"
     arm = ctl.arm
     if target is not None:
         d = math.dist(target.position, arm.base)  # type: ignore[arg-type]

@@ -35,6 +35,20 @@ def test_move_reached_prints_tip_and_error(capsys, tmp_path):
     assert any("cycle" in r for r in read_log(log))
 
 
+def test_move_with_an_orientation_reports_mm_and_mrad_apart(capsys, tmp_path):
+    """The README's example: the tip's position error in mm and the hand's angle error in mrad,
+    each judged against its own tolerance (it once ended 'stalled 1.2 mm' with the tip 0.12 mm
+    away: the 1.2 was milliradians)."""
+    log = tmp_path / "o.jsonl"
+    code, out, err = run(capsys, "move", "0.12", "0.10", "--orientation", "30", "--log", str(log))
+    assert code == 0, err
+    m = re.search(r"error ([\d.]+) mm, orientation error ([\d.]+) mrad", out)
+    assert m, out
+    assert float(m[1]) <= 1.0 and float(m[2]) <= 1.0  # control.tolerance, orientation_tolerance
+    last = [r for r in read_log(log) if "cycle" in r][-1]
+    assert last["error"] <= 1e-3 and last["orientation_error"] <= 1e-3
+
+
 def test_move_out_of_reach_exits_1_with_the_reason(capsys):
     code, out, err = run(capsys, "move", "0.5", "0.0")
     assert code == 1

@@ -1,4 +1,5 @@
-"""The loop's scalar tip/error code gives the numbers the kinematics package gives."""
+"""The loop's scalar tip/error code gives the numbers the kinematics package gives: the position
+error in metres and the orientation error in radians, apart (`free.split_errors`)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,9 @@ from hypothesis import strategies as st
 
 from armctl.control.loop import tip_errors
 from armctl.kinematics.fk import forward
+from armctl.kinematics.free import split_errors
 from armctl.kinematics.model import Arm, Link
-from armctl.kinematics.targets import Target, target_errors
+from armctl.kinematics.targets import Target
 
 TREE = Arm((Link("a", 0.1), Link("b", 0.08, 0), Link("c", 0.05, 1), Link("d", 0.07, 0)),
            base=(0.02, -0.01))
@@ -21,8 +23,9 @@ TREE = Arm((Link("a", 0.1), Link("b", 0.08, 0), Link("c", 0.05, 1), Link("d", 0.
 def test_matches_forward_and_target_errors(q, x, y, angle):
     q = np.array(q)
     targets = [Target(2, (x, y)), Target(3, (y, x), angle)]
-    worst, tip = tip_errors(TREE, q, targets)
-    pose = forward(TREE, q)
-    assert np.isclose(worst, np.max(target_errors(pose, targets)), rtol=0, atol=1e-12)
-    np.testing.assert_allclose(tip, pose.tips[2], atol=1e-12)
-    assert tip_errors(TREE, q, [])[0] == 0.0
+    position, orientation, tip = tip_errors(TREE, q, targets)
+    want_position, want_orientation = split_errors(TREE, q, targets)
+    assert np.isclose(position, want_position, rtol=0, atol=1e-12)
+    assert np.isclose(orientation, want_orientation, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(tip, forward(TREE, q).tips[2], atol=1e-12)
+    assert tip_errors(TREE, q, [])[:2] == (0.0, 0.0)
