@@ -14,7 +14,7 @@ from types import ModuleType
 
 import numpy as np
 
-from armctl.kinematics.fk import forward
+from armctl.kinematics.fk import Pose, forward
 from armctl.kinematics.ik.loop import IKRun, iterate
 from armctl.kinematics.model import BASE, Arm
 from armctl.kinematics.settings import SolverSettings
@@ -117,11 +117,13 @@ def free_joints(arm: Arm, targets: Sequence[Target]) -> np.ndarray:
     return ~arm.ancestors[held].any(axis=0)
 
 
-def split_errors(arm: Arm, q: np.ndarray,
-                 targets: Sequence[Target]) -> tuple[float, float | None]:
+def split_errors(arm: Arm, q: np.ndarray, targets: Sequence[Target],
+                 pose: Pose | None = None) -> tuple[float, float | None]:
     """(the worst position error in m, the worst orientation error in rad or None without an
-    orientation target): two quantities in two units, never one max over both."""
-    pose = forward(arm, q)
+    orientation target): two quantities in two units, never one max over both. `pose` is
+    `forward(arm, q)` when the caller has it already."""
+    if pose is None:
+        pose = forward(arm, q)
     pos, ang = 0.0, None
     for t in targets:
         if t.position is not None:
