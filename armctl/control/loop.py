@@ -6,10 +6,12 @@ Every cycle at ``control.rate_hz``:
 2. take one IK step toward the current targets with the configured avoidance. The step starts
    from the last *command*, not the reading: the command is the smooth reference the servos track
    a few ticks behind, and stepping from it keeps servo lag and encoder noise out of the IK;
-3. limit joint speed and acceleration (`armctl.control.limits`); if per-joint limiting would
-   leave the clearance the avoidance vetted, fall back to a uniformly shortened step on the IK's
-   own direction; a command that would close in on an obstacle past 0.8 of the margin is not
-   sent at all (the arm stops where it is and `stop_reason` says why);
+3. shape the motion (`armctl.control.motion`: Ruckig within max_speed, max_accel, max_jerk)
+   and guard it: where the command would come to rest if it braked from the new state is kept
+   outside the margin (the command brakes early enough, within the limits), and a step whose
+   command or stopping point would close in on an obstacle past 0.8 of the margin is refused
+   before it is sent: the command brakes from the last accepted state instead, within the
+   limits, and `stop_reason` says why;
 4. write the goals (one GroupSyncWrite, clamped by the HAL to the calibrated range) — this also
    feeds the bus watchdog — and append the cycle to the log.
 
@@ -44,22 +46,26 @@ from armctl.control.limits import MotionLimits
 from armctl.control.log import CycleLog, cycle_record
 from armctl.control.motion import Shaper, Step
 from armctl.control.move import REST_SPEED, MoveResult, move_to
-from armctl.control.planner import PlannerWorker
+from armctl.control.planner import PLAN_TIME_LIMIT_S, Planner, PlannerWorker
 from armctl.control.rate import LoopStats, Pacer
 from armctl.control.safety import check_in_range, target_breach
 from armctl.control.warmup import Clearance, Solver, planner_warmup, warm_cycle
 from armctl.errors import InputError, SafetyStop
+from armctl.kinematics.fk import forward
+from armctl.kinematics.free import split_errors
 from armctl.kinematics.model import Arm
 from armctl.kinematics.obstacles import Obstacle
+from armctl.kinematics.records import Result
 from armctl.kinematics.settings import SolverSettings
-from armctl.kinematics.targets import Target, resolve_holds, wrap_angle
+from armctl.kinematics.targets import Target, resolve_holds
 
 # A command this far (rad, max-norm) from the reading means the servos are still catching up.
 TRACKING_TOLERANCE = 0.01
-# Commands that would take the clearance below this fraction of the margin (and closer than the
-# arm already is) are refused. The avoidance keeps the full margin and the loop brakes before a
-# command cuts inside it; this guards every other case (avoidance switched off in teleop, a
-# brake that cannot stop in time).
+# Steps whose command or stopping point would take the clearance below this fraction of the
+# margin (and closer than the arm already is) are refused: the command brakes, within the limits,
+# from the last accepted state, whose stopping point was checked when it was accepted. The
+# avoidance keeps the full margin and the loop brakes before the stopping point cuts inside it;
+# this guards every other case (avoidance off in teleop, a path that turned out unsafe).
 GUARD_FRACTION = 0.8
 # The servos' own Profile Velocity/Acceleration when the host shapes the motion: this much looser
 # than the loop's limits, never off. The host's Ruckig stream is already time-optimal within the
@@ -69,6 +75,13 @@ GUARD_FRACTION = 0.8
 # guard refusal, a host that stalls and resumes) is still moved to at a bounded speed instead of
 # at the motor's full one (Profile Velocity 0 would mean "as fast as it can", e-manual 112).
 SERVO_PROFILE_SLACK = 20.0
+# A planned path's waypoint is passed without stopping (when the lookahead finds it safe) once
+# the rest of the segment is within this factor of the command's stopping distance.
+BLEND_AT = 1.05
+# The lookahead's horizon (s of arm time, counted in cycles): a turn must come to rest at the
+# next waypoint within it, or the command lands on the waypoint as planned. It bounds the
+# lookahead's host cost: ~17 µs a cycle looked ahead, once per waypoint.
+LOOKAHEAD_S = 2.0
 
 
 class Joints(Protocol):
@@ -146,32 +159,16 @@ def make_clearance(arm: Arm, obstacles: Sequence[Obstacle]) -> Clearance | None:
     return lambda q: clearance_at(geo, q)
 
 
-def tip_errors(arm: Arm, q: np.ndarray, targets: Sequence[Target]) -> tuple[float, np.ndarray]:
-    """The worst target error at `q` and the tip of the first target's link (of the last link
-    without targets). Plain floats: the same numbers as `forward` + `target_errors` in a few
-    microseconds instead of ~30, every cycle."""
-    qs = q.tolist()
-    bx, by = arm.base
-    angles: list[float] = []
-    tips: list[tuple[float, float]] = []
-    for i, link in enumerate(arm.links):
-        if link.parent < 0:
-            a, sx, sy = qs[i], bx, by
-        else:
-            a = angles[link.parent] + qs[i]
-            sx, sy = tips[link.parent]
-        angles.append(a)
-        tips.append((sx + link.length * math.cos(a), sy + link.length * math.sin(a)))
-    worst = 0.0
-    for t in targets:
-        err = 0.0
-        tx, ty = tips[t.link]
-        if t.position is not None:
-            err = math.hypot(t.position[0] - tx, t.position[1] - ty)
-        if t.orientation is not None:
-            err = max(err, abs(wrap_angle(t.orientation - angles[t.link])))
-        worst = max(worst, err)
-    return worst, np.array(tips[targets[0].link] if targets else tips[-1])
+def tip_errors(arm: Arm, q: np.ndarray,
+               targets: Sequence[Target]) -> tuple[float, float, np.ndarray]:
+    """The worst position error (m) and the worst orientation error (rad; 0 without an
+    orientation target) at `q` — two quantities in two units, judged against their own
+    tolerances — and the tip of the first target's link (of the last link without targets).
+    One compiled FK (`fk.forward`), ~2 µs a cycle."""
+    pose = forward(arm, q)
+    position, orientation = split_errors(arm, q, targets, pose)
+    tip = pose.tips[targets[0].link if targets else -1]
+    return position, orientation or 0.0, tip.copy()
 
 
 class Cycle(NamedTuple):
@@ -182,12 +179,13 @@ class Cycle(NamedTuple):
     present: np.ndarray  # rad
     command: np.ndarray  # rad, as sent (after the HAL's clamp)
     tip: np.ndarray  # present tip of the first target's link (m)
-    error: float  # worst target error at the present pose (m; rad for orientation)
+    error: float  # worst position error of the targets at the present pose (m)
     clearance: float  # of the command (m; inf without obstacles)
     present_clearance: float  # of the arm where it is (m; inf without obstacles)
     speed: float  # fastest commanded joint speed (rad/s)
     work_s: float  # host time spent in this cycle, bus included (s)
     timing: CycleTiming  # where that host time went
+    orientation_error: float = 0.0  # worst orientation error at the present pose (rad)
 
 
 class CycleTiming(NamedTuple):
@@ -225,6 +223,8 @@ class Controller:
         solver: Solver | None = None,
         clearance: Clearance | None = None,
         watchdog_s: float | None = 0.5,
+        planner: Planner | None = None,
+        plan_time_limit_s: float | None = PLAN_TIME_LIMIT_S,
     ) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise InputError(f"control.rate_hz: must be > 0, got {rate_hz}")
@@ -247,8 +247,15 @@ class Controller:
         self.watchdog_s = watchdog_s
         self.refusals = 0  # commands refused by the clearance guard
         self.stop_reason = ""  # the last refusal, for the screen and the log
-        self._planner = PlannerWorker()
+        self._planner: Planner = planner if planner is not None else PlannerWorker()
+        # On a wall clock only: see `armctl.control.planner`.
+        self.plan_time_limit_s = plan_time_limit_s
+        self.last_plan: Result | None = None  # the planner's last answer (`cut_short` and all)
         self._shaper = Shaper(self.limits, self.period, self.lower, self.upper)
+        # The path follower's lookahead copy, and the waypoints it tried and turned onto.
+        self._lookahead = Shaper(self.limits, self.period, self.lower, self.upper)
+        self._tried: np.ndarray | None = None
+        self._blended: np.ndarray | None = None
         self._pacer = Pacer(self.clock, self.period)
         self.targets: tuple[Target, ...] = ()
         self.joint_path: list[np.ndarray] = []  # planner waypoints being followed, next first
@@ -343,50 +350,51 @@ class Controller:
         check_in_range(q, self.lower, self.upper, self.arm.names)
         t_read = time.perf_counter()
         shaper = self._shaper
-        if self.holding or not (self.targets or self.joint_path):
+        before = shaper.state()
+        braking = self.holding or not (self.targets or self.joint_path)
+        if braking:
             t_ik = t_read
             step = shaper.brake()
         elif self.joint_path:
             t_ik = t_read
-            step = shaper.along(self.joint_path[0])
-            if step.arrived:
-                self.joint_path.pop(0)
+            step = self._follow(shaper)
         else:
             goal = np.asarray(self._solver(self.q_cmd, self.targets), dtype=float)
             t_ik = time.perf_counter()
-            before = shaper.state()
             step = shaper.toward(goal)
         t_shape = time.perf_counter()
         clearance = math.inf
         refused = False
         if self._clearance is not None:
-            clearance = self._clearance(step.q)
-            if not (self.holding or self.joint_path):
+            clear = self._clearance
+            clearance = clear(step.q)
+            now = clear(self.q_cmd)
+            # Where braking from this step would come to rest: the step is only as safe as the
+            # stop it still allows. On a planned path that stop is on the segment, short of
+            # its end (the brake is phase-synchronised), where the planner checked clearance.
+            ahead = min(clearance, clear(shaper.stopping_point()))
+            if not braking and ahead < self.settings.margin * GUARD_FRACTION and ahead < now:
+                # The last resort, whatever the avoidance mode or the operator does: a step
+                # whose command or stopping point closes in past the guard is refused before
+                # it is sent, and the command brakes from the last accepted state instead,
+                # within the limits, toward the stopping point that state was accepted with.
+                shaper.restore(before)
+                step = shaper.brake()
+                clearance = clear(step.q)
+                self._blended = None  # a path goes on from rest, on its straight segment
+                self.refusals += 1
+                refused = True
+                self.stop_reason = (f"stopping {now * 1000:.1f} mm from an obstacle: the next "
+                                    "command would have closed in further")
+            elif not (braking or self.joint_path) and ahead < self.settings.margin \
+                    and ahead < now:
                 # The IK vetted the straight step to its goal; the jerk-limited command cannot
-                # turn onto it at once and could carry the arm inside the margin. Where braking
-                # from this command would come to rest is kept outside it too, so the command
-                # brakes (within the limits) early enough, and the IK steers again from there.
-                ahead = min(clearance, self._clearance(shaper.stopping_point()))
-                if ahead < self.settings.margin:
-                    now = self._clearance(self.q_cmd)
-                    if ahead < now:
-                        shaper.restore(before)
-                        step = shaper.brake()
-                        clearance = self._clearance(step.q)
-            if clearance < self.settings.margin * GUARD_FRACTION:
-                now = self._clearance(self.q_cmd)
-                if clearance < now:
-                    # Refuse the command: stay where the last one put the arm. Whatever the
-                    # avoidance mode or the operator does, a command that closes in on an
-                    # obstacle past the guard is never sent.
-                    shaper.reset(self.q_cmd)
-                    step = Step(self.q_cmd.copy(), np.zeros(self.arm.n), np.zeros(self.arm.n),
-                                True)
-                    clearance = now
-                    self.refusals += 1
-                    refused = True
-                    self.stop_reason = (f"stopped {now * 1000:.1f} mm from an obstacle: the "
-                                        "next command would have closed in further")
+                # turn onto it at once and could carry the arm inside the margin. Keeping the
+                # stopping point outside it makes the command brake (within the limits) early
+                # enough, and the IK steers again from there.
+                shaper.restore(before)
+                step = shaper.brake()
+                clearance = clear(step.q)
         t_guard = time.perf_counter()
         sent = np.asarray(self.joints.write_goals(step.q), dtype=float)
         t_write = time.perf_counter()
@@ -394,13 +402,14 @@ class Controller:
         # (less than a tick per cycle) must still accelerate instead of rounding to nothing.
         self.q_cmd = step.q
         self.velocity = step.velocity
-        error, tip = tip_errors(self.arm, q, self.targets)
+        error, orientation_error, tip = tip_errors(self.arm, q, self.targets)
         present_clearance = self._clearance(q) if self._clearance is not None else math.inf
         done = time.perf_counter()
         timing = CycleTiming(t_read - started, t_ik - t_read, t_shape - t_ik,
                              t_guard - t_shape, t_write - t_guard)
         cyc = Cycle(self.cycles, t, q, sent, tip, error, clearance, present_clearance,
-                    max(abs(v) for v in self.velocity.tolist()), done - started, timing)
+                    max(abs(v) for v in self.velocity.tolist()), done - started, timing,
+                    orientation_error)
         self.last = cyc
         if self.log is not None:
             self.log.write(cycle_record(cyc, self.targets, self.holding,
@@ -410,6 +419,57 @@ class Controller:
         self.cycles += 1
         self._pacer.wait(cyc.work_s)
         return cyc
+
+    def _follow(self, shaper: Shaper) -> Step:
+        """One cycle along the planned path, passing a waypoint without stopping where that is
+        safe.
+
+        Coming to rest at every waypoint costs about a third of a second each. So once the
+        command starts braking for a waypoint (the rest of its segment no longer than where
+        braking now would stop it), the loop looks ahead once: it runs a copy of the shaper
+        from the command's state, turning toward the next waypoint (`Shaper.along` with
+        ``blend``), cycle by cycle to rest there, and checks every sample the loop would send
+        (clearance at least the margin) and its stopping point (outside the guard). Only when
+        all are safe does the command turn at once; otherwise it lands on the waypoint as
+        planned. The copy runs the same Ruckig calls on the same state as the loop will, so what
+        was checked is what is sent, and the guard checks each cycle again regardless."""
+        path = self.joint_path
+        goal = path[0]
+        step = shaper.along(goal, blend=goal is self._blended)
+        if step.arrived:
+            path.pop(0)
+            return step
+        if len(path) < 2 or goal is self._tried or self._clearance is None:
+            return step
+        if np.max(np.abs(step.velocity)) <= REST_SPEED:
+            return step
+        stop = shaper.stopping_point()
+        if np.linalg.norm(goal - step.q) > BLEND_AT * np.linalg.norm(stop - step.q):
+            return step
+        self._tried = goal
+        if self._safe_ahead(shaper.state(), path[1]):
+            path.pop(0)
+            self._blended = path[0]
+        return step
+
+    def _safe_ahead(self, state: tuple[list[float], list[float], list[float]],
+                    goal: np.ndarray) -> bool:
+        """Whether turning toward `goal` from `state` now keeps every command until rest there
+        at least the margin from the obstacles and every stopping point outside the guard."""
+        assert self._clearance is not None
+        clear = self._clearance
+        sim = self._lookahead
+        sim.restore(state)
+        margin = self.settings.margin
+        for _ in range(max(1, round(LOOKAHEAD_S / self.period))):
+            step = sim.along(goal, blend=True)
+            if clear(step.q) < margin:
+                return False
+            if step.arrived:
+                return True
+            if clear(sim.stopping_point()) < margin * GUARD_FRACTION:
+                return False
+        return False
 
     def run(self, cycles: int) -> Cycle | None:
         """Run `cycles` cycles toward the current targets; the last one (None for 0)."""
@@ -430,11 +490,14 @@ class Controller:
         return self._pacer.stats()
 
     def settled(self, tolerance: float) -> bool:
-        """At the target within `tolerance`, the command at rest and the servos caught up."""
+        """At the target within `tolerance` (m; an orientation target within the solver's
+        `orientation_tolerance`, rad), the command at rest and the servos caught up."""
         c = self.last
         if c is None or self.q_cmd is None:
             return False
-        return (c.error <= tolerance and c.speed <= REST_SPEED
+        return (c.error <= tolerance
+                and c.orientation_error <= self.settings.orientation_tolerance
+                and c.speed <= REST_SPEED
                 and float(np.max(np.abs(c.present - c.command))) <= TRACKING_TOLERANCE)
 
     def move_to(self, targets: Sequence[Target], tolerance: float, *, timeout_s: float = 30.0,
@@ -447,8 +510,6 @@ class Controller:
     def home_targets(self, q_home: Sequence[float]) -> list[Target]:
         """Every link tip at its place in pose `q_home`: pins every joint, and the IK (with
         avoidance) bends around obstacles on the way instead of swinging through them."""
-        from armctl.kinematics.fk import forward
-
         tips = forward(self.arm, np.asarray(q_home, dtype=float)).tips
         return [Target(i, (float(p[0]), float(p[1]))) for i, p in enumerate(tips)]
 
@@ -474,7 +535,7 @@ class Controller:
             return
         problem = planner_warmup(self.arm, self.obstacles, self.settings, q)
         if problem is not None:
-            self._planner.submit(problem)
+            self._planner.submit(problem, self.plan_time_limit_s)
 
     def close(self) -> None:
         """Stop the planner's worker (a plan still running is abandoned)."""
@@ -496,7 +557,9 @@ class Controller:
         `improve_on` (the error where the arm stopped), a path to the closest reachable pose of
         an unreachable target counts too when it ends nearer than that. On a wall clock the loop
         keeps cycling (braking, holding, feeding the watchdog) while the planner thinks in its
-        worker process; on simulated time it is computed in line."""
+        worker process, for at most `plan_time_limit_s` of wall time (then the result is
+        `cut_short`: `last_plan` and the log's plan record say so); on simulated time it is
+        computed in line, uncapped."""
         from armctl.kinematics.solve import Problem, solve
 
         assert self.q_cmd is not None
@@ -508,7 +571,7 @@ class Controller:
         if self.clock.simulated:
             result = solve(problem, path=True)
         else:
-            future = self._planner.submit(problem)
+            future = self._planner.submit(problem, self.plan_time_limit_s)
             holding, self.holding = self.holding, True
             try:
                 while not future.done():
@@ -516,8 +579,9 @@ class Controller:
             finally:
                 self.holding = holding
             result = future.result()
+        self.last_plan = result
         self.log_event("plan", status=result.status, waypoints=0 if result.path is None
-                       else len(result.path))
+                       else len(result.path), cut_short=result.cut_short)
         nearer = (improve_on is not None and result.status == "unreachable"
                   and result.error < improve_on - max(tolerance, 1e-3))
         if (result.status != "reached" and not nearer) or result.path is None \

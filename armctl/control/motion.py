@@ -15,11 +15,12 @@ Three ways to follow a goal:
 - `along(goal)`: a planner waypoint: one Ruckig trajectory of the distance along the straight
   joint-space segment to it (with the limits of the joint that binds first along that
   direction), so the command stays exactly on the segment the planner checked for clearance;
+  with ``blend``, the next waypoint from the motion the command has, without stopping;
 - `brake()`: come to rest as fast as the limits allow (the velocity interface: no going back to
   the position where the stop was asked for).
 
-The only way around the limits is `reset(q)`: the clearance guard's emergency stop (the command
-stays where it was, at rest), torque coming back on, or an arm moved by hand.
+The only way around the limits is `reset(q)`: torque coming back on, or an arm moved by hand.
+Even the clearance guard's last-resort stop is a `brake` (see `armctl.control.loop`).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from ruckig import (
     OutputParameter,
     Result,
     Ruckig,
+    RuckigError,
     Synchronization,
     Trajectory,
 )
@@ -75,12 +77,14 @@ class Shaper:
         # The segment `along` is on: its start, unit direction, length, goal, and the 1-D
         # trajectory of the distance travelled along it.
         self._seg: tuple[np.ndarray, np.ndarray, float, np.ndarray] | None = None
+        self._goal: np.ndarray | None = None  # a blended waypoint, followed per joint
         self._brake_otg = Ruckig(n)
         self._brake_in = InputParameter(n)
         self._brake_in.max_velocity = self._in.max_velocity
         self._brake_in.max_acceleration = self._in.max_acceleration
         self._brake_in.max_jerk = self._in.max_jerk
         self._brake_in.control_interface = ControlInterface.Velocity
+        self._brake_in.synchronization = Synchronization.Phase
         self._brake_traj = Trajectory(n)
         self._otg1 = Ruckig(1, dt)
         self._in1 = InputParameter(1)
@@ -92,7 +96,7 @@ class Shaper:
         self._q = np.clip(np.asarray(q, dtype=float), self.lower, self.upper).tolist()
         self._v = list(self._zero)
         self._a = list(self._zero)
-        self._seg = None
+        self._seg = self._goal = None
 
     def state(self) -> tuple[list[float], list[float], list[float]]:
         """The command's position, velocity and acceleration, to `restore` after a step that
@@ -101,7 +105,7 @@ class Shaper:
 
     def restore(self, state: tuple[list[float], list[float], list[float]]) -> None:
         self._q, self._v, self._a = state
-        self._seg = None
+        self._seg = self._goal = None
 
     def stopping_point(self) -> np.ndarray:
         """Where the command would come to rest if it braked from now on (`brake`): the loop
@@ -113,8 +117,16 @@ class Shaper:
         inp.current_acceleration = self._a
         inp.target_velocity = self._zero
         inp.target_acceleration = self._zero
-        if self._brake_otg.calculate(inp, self._brake_traj) not in (Result.Working,
-                                                                    Result.Finished):
+        inp.synchronization = Synchronization.Phase
+        try:
+            result = self._brake_otg.calculate(inp, self._brake_traj)
+        except RuckigError:  # as in `_update`: phase synchronisation failed, time does not
+            inp.synchronization = Synchronization.Time
+            try:
+                result = self._brake_otg.calculate(inp, self._brake_traj)
+            except RuckigError:
+                result = Result.Error
+        if result not in (Result.Working, Result.Finished):
             return np.array(self._q)
         end = self._brake_traj.at_time(self._brake_traj.duration)[0]
         return np.clip(end, self.lower, self.upper)
@@ -128,11 +140,29 @@ class Shaper:
         return np.array(self._v)
 
     def toward(self, goal: np.ndarray) -> Step:
-        self._seg = None
+        self._seg = self._goal = None
         return self._update(goal, Synchronization.Time, ControlInterface.Position)
 
-    def along(self, goal: np.ndarray) -> Step:
+    def along(self, goal: np.ndarray, *, blend: bool = False) -> Step:
+        """A planner's segment to `goal`: from rest, one Ruckig trajectory of the distance along
+        the straight joint-space segment (with the limits of the joint that binds first along
+        that direction), so the command stays exactly on the segment the planner checked and
+        lands on its end. A new goal asked for on the move first brakes to rest, within the
+        limits, unless `blend`: then the command turns toward the goal from the motion it has
+        (a waypoint passed without stopping; the caller has checked that curve ahead,
+        `Controller`'s lookahead) and follows it per joint, time-synchronised."""
         goal = np.clip(goal, self.lower, self.upper)
+        if blend and not np.array_equal(self._goal, goal) and (
+                self._seg is None or not np.array_equal(self._seg[3], goal)):
+            self._seg = None
+            self._goal = goal
+        if self._goal is not None and np.array_equal(self._goal, goal):
+            step = self._update(goal, Synchronization.Time, ControlInterface.Position)
+            if step.arrived:
+                self._goal = None
+                self._q = goal.tolist()
+                return step._replace(q=goal.copy())
+            return step
         seg = self._seg
         if seg is None or not np.array_equal(seg[3], goal):
             if max(map(abs, self._v)) > REST_V or max(map(abs, self._a)) > REST_A:
@@ -180,8 +210,13 @@ class Shaper:
         return Step(q, v, a, False)
 
     def brake(self) -> Step:
-        self._seg = None
-        return self._update(None, Synchronization.Time, ControlInterface.Velocity)
+        """Phase-synchronised: a command moving along a straight line (a planner's segment)
+        stops on that line, at the point `stopping_point` predicted, never further than the
+        segment's end that its own trajectory was braking for. (Where the joints' limits make
+        that impossible, Ruckig falls back to time synchronisation: the guard still checks the
+        stopping point it predicts.)"""
+        self._seg = self._goal = None
+        return self._update(None, Synchronization.Phase, ControlInterface.Velocity)
 
     def _update(self, goal: np.ndarray | None, sync: Synchronization,
                 interface: ControlInterface) -> Step:
@@ -198,7 +233,17 @@ class Shaper:
             inp.target_position = [min(max(g, lo[i]), hi[i]) for i, g in enumerate(goal.tolist())]
             inp.target_velocity = self._zero
         inp.target_acceleration = self._zero
-        result = self._otg.update(inp, out)
+        try:
+            result = self._otg.update(inp, out)
+        except RuckigError:
+            # Ruckig's phase synchronisation can fail numerically on a state it could brake
+            # from (seen: a brake at the joint limits); it then raises instead of falling back.
+            # Time synchronisation keeps every limit too, it only leaves the straight line.
+            inp.synchronization = Synchronization.Time
+            try:
+                result = self._otg.update(inp, out)
+            except RuckigError:
+                result = Result.Error
         if result not in (Result.Working, Result.Finished):
             raise SafetyStop(f"the motion generator refused the next step ({result.name}); "
                              "check control.max_speed, max_accel and max_jerk")

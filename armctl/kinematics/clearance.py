@@ -22,12 +22,26 @@ from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from armctl.kinematics.jit import njit
 from armctl.kinematics.model import BASE, Arm
+from armctl.kinematics.numeric import (
+    CIRCLE,
+    HALF_PLANE,
+    SEGMENT,
+    closest_on_segment,
+    forward,
+    pair_gap,
+    pair_gradient,
+    pose,
+    self_gap_bound,
+)
 from armctl.kinematics.obstacles import Circle, HalfPlane, Obstacle, Segment, moved
 
-CIRCLE, HALF_PLANE, SEGMENT = 0, 1, 2
+__all__ = ["CIRCLE", "HALF_PLANE", "SEGMENT", "Geometry", "PairDistances", "clearance_at",
+           "closest_on_segment", "geometry", "min_clearance", "pair_distances",
+           "pair_distances_and_gradients", "path_clearance", "point_clearance",
+           "segment_clearance"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,6 +61,9 @@ class Geometry:
     pair_obstacle: np.ndarray
     pair_end: np.ndarray
     reach_from: np.ndarray  # per joint: the farthest any point it moves can be from it (m)
+    # per pair: for a self pair the deepest link on both links' chains (-1: none), whose joint
+    # and ancestors move the two links together; -1 for an obstacle pair
+    pair_lca: np.ndarray
 
     @property
     def pairs(self) -> int:
@@ -88,14 +105,16 @@ def pack_obstacles(obstacles: tuple[Obstacle, ...]) -> tuple[np.ndarray, np.ndar
 
 def self_collision_pairs(arm: Arm) -> list[tuple[int, int]]:
     """Pairs of links that share no joint: not parent and child, not siblings (nor two roots)."""
-    parents = [link.parent for link in arm.links]
-    out = []
-    for i in range(arm.n):
-        for j in range(i + 1, arm.n):
-            if parents[j] == i or parents[i] == j or parents[i] == parents[j]:
-                continue
-            out.append((i, j))
-    return out
+    i, j = _self_pairs(arm)
+    return list(zip(i.tolist(), j.tolist(), strict=True))
+
+
+def _self_pairs(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+    """`self_collision_pairs` as two index arrays (i < j), built without a Python loop."""
+    i, j = np.triu_indices(arm.n, 1)
+    p = arm.parents
+    keep = (p[j] != i) & (p[i] != j) & (p[i] != p[j])
+    return i[keep], j[keep]
 
 
 def _reach_from(arm: Arm) -> np.ndarray:
@@ -112,196 +131,69 @@ def _reach_from(arm: Arm) -> np.ndarray:
 def geometry(arm: Arm, obstacles: tuple[Obstacle, ...], self_collision: bool = True) -> Geometry:
     """The packed scene; cached, so building a step filter per control cycle costs nothing."""
     kinds, shapes = pack_obstacles(tuple(obstacles))
-    link, other, obst, end = [], [], [], []
-    for i in range(arm.n):
-        for k in range(len(obstacles)):
-            ends = (0, 1) if kinds[k] == HALF_PLANE else (-1,)
-            for e in ends:
-                link.append(i)
-                other.append(-1)
-                obst.append(k)
-                end.append(e)
+    # per link, one pair per obstacle (two for a half-plane: the link's start and tip)
+    ends = [(k, e) for k in range(len(obstacles))
+            for e in ((0, 1) if kinds[k] == HALF_PLANE else (-1,))]
+    links = np.repeat(np.arange(arm.n, dtype=np.int64), len(ends))
+    obst = np.tile(np.array([k for k, _ in ends], dtype=np.int64), arm.n)
+    end = np.tile(np.array([e for _, e in ends], dtype=np.int64), arm.n)
+    other = np.full(len(links), -1, dtype=np.int64)
     if self_collision:
-        for i, j in self_collision_pairs(arm):
-            link.append(i)
-            other.append(j)
-            obst.append(-1)
-            end.append(-1)
-    as_int = lambda v: np.array(v, dtype=np.int64)  # noqa: E731
-    return Geometry(arm, tuple(obstacles), kinds, shapes, as_int(link), as_int(other),
-                    as_int(obst), as_int(end), _reach_from(arm))
+        si, sj = _self_pairs(arm)
+        links = np.concatenate([links, si])
+        other = np.concatenate([other, sj])
+        obst = np.concatenate([obst, np.full(len(si), -1, dtype=np.int64)])
+        end = np.concatenate([end, np.full(len(si), -1, dtype=np.int64)])
+    lca = _pair_lcas(arm.parents, links, other)
+    return Geometry(arm, tuple(obstacles), kinds, shapes, links, other, obst, end,
+                    _reach_from(arm), lca)
+
+
+_closest_on_segment = closest_on_segment  # the name callers used before numeric.py
 
 
 # ---------------------------------------------------------------------------------------------
-# kernels
+# kernels (on the primitives of `numeric`: its FK, pair gaps and gradient rows)
 
 
-@njit(cache=True, fastmath=False)
-def _fk(parents, lengths, base, q, starts, tips):
-    n = len(q)
-    angles = np.empty(n)
-    for i in range(n):
-        p = parents[i]
-        if p < 0:
-            angles[i] = q[i]
-            starts[i, 0] = base[0]
-            starts[i, 1] = base[1]
-        else:
-            angles[i] = angles[p] + q[i]
-            starts[i, 0] = tips[p, 0]
-            starts[i, 1] = tips[p, 1]
-        tips[i, 0] = starts[i, 0] + lengths[i] * math.cos(angles[i])
-        tips[i, 1] = starts[i, 1] + lengths[i] * math.sin(angles[i])
-
-
-@njit(cache=True, inline="always")
-def _norm(x, y):
-    return math.sqrt(x * x + y * y)
-
-
-@njit(cache=True, inline="always")
-def _closest_on_segment(ax, ay, bx, by, px, py):
-    """The point of segment a-b closest to p."""
-    dx, dy = bx - ax, by - ay
-    ll = dx * dx + dy * dy
-    t = 0.0
-    if ll > 0.0:
-        t = ((px - ax) * dx + (py - ay) * dy) / ll
-        t = min(1.0, max(0.0, t))
-    return ax + t * dx, ay + t * dy
-
-
-@njit(cache=True, inline="always")
-def _segment_segment(a0x, a0y, a1x, a1y, b0x, b0y, b1x, b1y):
-    """Closest points (on a, on b) of two segments in the plane and their distance."""
-    # crossing segments: distance 0 at the intersection
-    rx, ry = a1x - a0x, a1y - a0y
-    sx, sy = b1x - b0x, b1y - b0y
-    den = rx * sy - ry * sx
-    if den != 0.0:
-        t = ((b0x - a0x) * sy - (b0y - a0y) * sx) / den
-        u = ((b0x - a0x) * ry - (b0y - a0y) * rx) / den
-        if 0.0 <= t <= 1.0 and 0.0 <= u <= 1.0:
-            px, py = a0x + t * rx, a0y + t * ry
-            return px, py, px, py, 0.0
-    best = np.inf
-    pax = pay = pbx = pby = 0.0
-    # otherwise the minimum is at an endpoint of one of them
-    cx, cy = _closest_on_segment(b0x, b0y, b1x, b1y, a0x, a0y)
-    d = (a0x - cx) ** 2 + (a0y - cy) ** 2
-    if d < best:
-        best, pax, pay, pbx, pby = d, a0x, a0y, cx, cy
-    cx, cy = _closest_on_segment(b0x, b0y, b1x, b1y, a1x, a1y)
-    d = (a1x - cx) ** 2 + (a1y - cy) ** 2
-    if d < best:
-        best, pax, pay, pbx, pby = d, a1x, a1y, cx, cy
-    cx, cy = _closest_on_segment(a0x, a0y, a1x, a1y, b0x, b0y)
-    d = (b0x - cx) ** 2 + (b0y - cy) ** 2
-    if d < best:
-        best, pax, pay, pbx, pby = d, cx, cy, b0x, b0y
-    cx, cy = _closest_on_segment(a0x, a0y, a1x, a1y, b1x, b1y)
-    d = (b1x - cx) ** 2 + (b1y - cy) ** 2
-    if d < best:
-        best, pax, pay, pbx, pby = d, cx, cy, b1x, b1y
-    return pax, pay, pbx, pby, math.sqrt(best)
-
-
-@njit(cache=True, inline="always")
-def _pair(k, starts, tips, radii, kinds, shapes, pair_link, pair_other, pair_obstacle, pair_end):
-    """Pair k: (distance, point on link, unit normal away from the other shape, point on other)."""
-    i = pair_link[k]
-    a0x, a0y, a1x, a1y = starts[i, 0], starts[i, 1], tips[i, 0], tips[i, 1]
-    j = pair_other[k]
-    if j >= 0:
-        pax, pay, pbx, pby, d = _segment_segment(a0x, a0y, a1x, a1y, starts[j, 0], starts[j, 1],
-                                                 tips[j, 0], tips[j, 1])
-        gap = d - radii[i] - radii[j]
-    else:
-        o = pair_obstacle[k]
-        kind = kinds[o]
-        if kind == 0:
-            cx, cy, r = shapes[o, 0], shapes[o, 1], shapes[o, 2]
-            pax, pay = _closest_on_segment(a0x, a0y, a1x, a1y, cx, cy)
-            pbx, pby = cx, cy
-            d = _norm(pax - cx, pay - cy)
-            gap = d - r - radii[i]
-        elif kind == 1:
-            px, py, nx, ny = shapes[o, 0], shapes[o, 1], shapes[o, 2], shapes[o, 3]
-            if pair_end[k] == 0:
-                pax, pay = a0x, a0y
-            else:
-                pax, pay = a1x, a1y
-            h = (pax - px) * nx + (pay - py) * ny
-            return h - radii[i], pax, pay, nx, ny
-        else:
-            pax, pay, pbx, pby, d = _segment_segment(a0x, a0y, a1x, a1y, shapes[o, 0],
-                                                     shapes[o, 1], shapes[o, 2], shapes[o, 3])
-            gap = d - shapes[o, 4] - radii[i]
-    if d > 1e-12:
-        nx, ny = (pax - pbx) / d, (pay - pby) / d
-    else:  # touching centre lines: push off perpendicular to the link
-        lx, ly = a1x - a0x, a1y - a0y
-        ll = _norm(lx, ly)
-        nx, ny = -ly / ll, lx / ll
-    return gap, pax, pay, nx, ny
-
-
-@njit(cache=True)
+@njit
 def _distances(parents, lengths, base, radii, q, kinds, shapes, pair_link, pair_other,
                pair_obstacle, pair_end, out):
-    n = len(q)
-    starts = np.empty((n, 2))
-    tips = np.empty((n, 2))
-    _fk(parents, lengths, base, q, starts, tips)
+    starts, tips = pose(parents, lengths, base, q)
     for k in range(len(pair_link)):
-        out[k] = _pair(k, starts, tips, radii, kinds, shapes, pair_link, pair_other,
-                       pair_obstacle, pair_end)[0]
+        out[k] = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link, pair_other,
+                          pair_obstacle, pair_end)[0]
 
 
-@njit(cache=True, inline="always")
-def _gradient_row(row, anc, i, starts, px, py, nx, ny, sign):
-    n = anc.shape[1]
-    for j in range(n):
-        if anc[i, j]:
-            row[j] += sign * (-nx * (py - starts[j, 1]) + ny * (px - starts[j, 0]))
-
-
-@njit(cache=True)
-def _distances_and_gradients(parents, lengths, base, radii, anc, q, kinds, shapes, pair_link,
+@njit
+def _distances_and_gradients(parents, lengths, base, radii, q, kinds, shapes, pair_link,
                              pair_other, pair_obstacle, pair_end, dist, point, normal, grad):
-    n = len(q)
-    starts = np.empty((n, 2))
-    tips = np.empty((n, 2))
-    _fk(parents, lengths, base, q, starts, tips)
-    grad[:, :] = 0.0
+    starts, tips = pose(parents, lengths, base, q)
     for k in range(len(pair_link)):
-        gap, px, py, nx, ny = _pair(k, starts, tips, radii, kinds, shapes, pair_link, pair_other,
-                                    pair_obstacle, pair_end)
+        gap, px, py, nx, ny = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link,
+                                       pair_other, pair_obstacle, pair_end)
         dist[k] = gap
         point[k, 0] = px
         point[k, 1] = py
         normal[k, 0] = nx
         normal[k, 1] = ny
-        _gradient_row(grad[k], anc, pair_link[k], starts, px, py, nx, ny, 1.0)
-        j = pair_other[k]
-        if j >= 0:  # the other link's closest point is p − d·n; it moves the gap the other way
-            d = gap + radii[pair_link[k]] + radii[j]
-            _gradient_row(grad[k], anc, j, starts, px - d * nx, py - d * ny, nx, ny, -1.0)
+        pair_gradient(k, gap, px, py, nx, ny, parents, starts, radii, pair_link, pair_other,
+                      grad[k])
 
 
-@njit(cache=True)
+@njit
 def _min_split(parents, lengths, base, radii, q, kinds, shapes, pair_link, pair_other,
                pair_obstacle, pair_end):
     """(min obstacle clearance, min self clearance) at q."""
-    n = len(q)
-    starts = np.empty((n, 2))
-    tips = np.empty((n, 2))
-    _fk(parents, lengths, base, q, starts, tips)
+    starts, tips = pose(parents, lengths, base, q)
     best_obs = np.inf
     best_self = np.inf
     for k in range(len(pair_link)):
-        g = _pair(k, starts, tips, radii, kinds, shapes, pair_link, pair_other, pair_obstacle,
-                  pair_end)[0]
+        if pair_other[k] >= 0 and self_gap_bound(k, starts, tips, radii, pair_link,
+                                                 pair_other) >= best_self:
+            continue  # cannot be the closest self pair
+        g = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link, pair_other,
+                     pair_obstacle, pair_end)[0]
         if pair_other[k] >= 0:
             best_self = min(best_self, g)
         else:
@@ -309,33 +201,92 @@ def _min_split(parents, lengths, base, radii, q, kinds, shapes, pair_link, pair_
     return best_obs, best_self
 
 
-@njit(cache=True)
-def _segment_walk(parents, lengths, base, radii, reach_from, qa, qb, kinds, shapes, pair_link,
-                  pair_other, pair_obstacle, pair_end, floor, resolution, stop_below):
-    """Walk the straight joint-space segment qa -> qb by conservative advancement.
+@njit
+def _pair_lcas(parents, pair_link, pair_other):
+    """For each self pair the deepest common link of the two chains (-1 when they meet only
+    at the base); -1 for obstacle pairs."""
+    n = parents.shape[0]
+    depth = np.empty(n, dtype=np.int64)
+    for k in range(n):
+        depth[k] = depth[parents[k]] + 1 if parents[k] >= 0 else 0
+    out = np.full(pair_link.shape[0], -1, dtype=np.int64)
+    for k in range(pair_link.shape[0]):
+        i = pair_link[k]
+        j = pair_other[k]
+        if j < 0:
+            continue
+        while depth[i] > depth[j]:
+            i = parents[i]
+        while depth[j] > depth[i]:
+            j = parents[j]
+        while i != j and i >= 0:
+            i = parents[i]
+            j = parents[j]
+        out[k] = i
+    return out
 
-    Between two checked configurations no point moves farther than Σ|Δq_j|·reach_from_j
-    (twice that between two links), so a step that moves at most the clearance above ``floor``
-    plus ``resolution`` cannot skip past a dip below ``floor − resolution``. Returns the smallest
-    clearance seen; stops early once it falls below ``stop_below``."""
+
+@njit
+def _segment_walk(parents, lengths, base, radii, reach, qa, qb, kinds, shapes, pair_link,
+                  pair_other, pair_obstacle, pair_end, pair_lca, floor, resolution, stop_below):
+    """Walk the straight joint-space segment qa -> qb by conservative advancement, per pair.
+
+    Between two checked configurations a point of link k moves at most
+    Σ_c |Δq_c|·(reach_k − reach_parent(c)) over the joints c of its chain (the path from joint c
+    to k's tip is no longer than that), and the gap of a self pair changes only by the joints
+    below the two links' deepest common link (the rest moves both together). So a step that lets
+    no pair's bound exceed its gap above ``floor`` plus ``resolution`` cannot skip past a dip
+    below ``floor − resolution``. Returns the smallest clearance seen; stops early once it falls
+    below ``stop_below``. A self pair far from both needs is skipped by its midpoint bound."""
+    n = qa.shape[0]
     dq = qb - qa
-    bound = 0.0
-    for j in range(len(dq)):
-        bound += abs(dq[j]) * reach_from[j]
+    s_sum = np.empty(n)  # Σ |Δq_c| over link k's chain
+    t_sum = np.empty(n)  # Σ |Δq_c|·reach_parent(c) over it
+    for k in range(n):
+        p = parents[k]
+        a = abs(dq[k])
+        s_sum[k] = (s_sum[p] if p >= 0 else 0.0) + a
+        t_sum[k] = (t_sum[p] if p >= 0 else 0.0) + a * (reach[p] if p >= 0 else 0.0)
+    pairs = pair_link.shape[0]
+    bound = np.empty(pairs)
+    moving = False
+    for k in range(pairs):
+        i = pair_link[k]
+        j = pair_other[k]
+        if j < 0:
+            b = reach[i] * s_sum[i] - t_sum[i]
+        else:
+            c = pair_lca[k]
+            sc = s_sum[c] if c >= 0 else 0.0
+            tc = t_sum[c] if c >= 0 else 0.0
+            b = (reach[i] * (s_sum[i] - sc) - (t_sum[i] - tc)
+                 + reach[j] * (s_sum[j] - sc) - (t_sum[j] - tc))
+        bound[k] = max(b, 0.0)
+        moving = moving or b > 0.0
+    starts = np.empty((n, 2))
+    tips = np.empty((n, 2))
+    angles = np.empty(n)
+    q = qa.copy()
     best = np.inf
     s = 0.0
-    q = qa.copy()
     while True:
-        for j in range(len(dq)):
+        for j in range(n):
             q[j] = qa[j] + s * dq[j]
-        c_obs, c_self = _min_split(parents, lengths, base, radii, q, kinds, shapes, pair_link,
-                                   pair_other, pair_obstacle, pair_end)
-        c = min(c_obs, c_self)
-        best = min(best, c)
-        if best < stop_below or s >= 1.0 or bound == 0.0:
+        forward(parents, lengths, base[0], base[1], q, starts, tips, angles)
+        ds = np.inf
+        for k in range(pairs):
+            if pair_other[k] >= 0:
+                lb = self_gap_bound(k, starts, tips, radii, pair_link, pair_other)
+                if lb >= best and (bound[k] == 0.0 or
+                                   (max(lb - floor, 0.0) + resolution) / bound[k] >= ds):
+                    continue  # can lower neither the minimum nor the step
+            gap = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link, pair_other,
+                           pair_obstacle, pair_end)[0]
+            best = min(best, gap)
+            if bound[k] > 0.0:
+                ds = min(ds, (max(gap - floor, 0.0) + resolution) / bound[k])
+        if best < stop_below or s >= 1.0 or not moving:
             return best
-        lim = min(c_obs - floor, 0.5 * (c_self - floor))
-        ds = (max(lim, 0.0) + resolution) / bound
         s = min(1.0, s + ds)
 
 
@@ -364,7 +315,7 @@ def pair_distances_and_gradients(geo: Geometry, q: np.ndarray) -> PairDistances:
     m = geo.pairs
     dist, point, normal = np.empty(m), np.empty((m, 2)), np.empty((m, 2))
     grad = np.empty((m, geo.arm.n))
-    _distances_and_gradients(*_args(geo), geo.arm.ancestors, np.asarray(q, dtype=float),
+    _distances_and_gradients(*_args(geo), np.asarray(q, dtype=float),
                              *_pair_args(geo), dist, point, normal, grad)
     return PairDistances(dist, point, normal, grad)
 
@@ -381,9 +332,10 @@ def segment_clearance(geo: Geometry, qa: np.ndarray, qb: np.ndarray, *, floor: f
 
     Exact to within `resolution` (m) below `floor`: the walk never steps over a dip deeper than
     that (conservative advancement), so it is a safe collision check with floor = the margin."""
-    return float(_segment_walk(*_args(geo), geo.reach_from, np.asarray(qa, dtype=float),
-                               np.asarray(qb, dtype=float), *_pair_args(geo), floor, resolution,
-                               stop_below))
+    reach = np.array(geo.arm.link_reach)
+    return float(_segment_walk(*_args(geo), reach, np.asarray(qa, dtype=float),
+                               np.asarray(qb, dtype=float), *_pair_args(geo), geo.pair_lca, floor,
+                               resolution, stop_below))
 
 
 def path_clearance(geo: Geometry, path: np.ndarray, *, resolution: float = 2e-4) -> float:
@@ -424,7 +376,7 @@ def point_clearance(point: np.ndarray, obstacles: tuple[Obstacle, ...]) -> float
         elif isinstance(ob, HalfPlane):
             d = (px - ob.point[0]) * ob.normal[0] + (py - ob.point[1]) * ob.normal[1]
         else:
-            cx, cy = _closest_on_segment(ob.start[0], ob.start[1], ob.end[0], ob.end[1], px, py)
+            cx, cy = closest_on_segment(ob.start[0], ob.start[1], ob.end[0], ob.end[1], px, py)
             d = math.hypot(px - cx, py - cy) - ob.radius
         best = min(best, d)
     return best

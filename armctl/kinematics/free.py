@@ -14,7 +14,7 @@ from types import ModuleType
 
 import numpy as np
 
-from armctl.kinematics.fk import forward
+from armctl.kinematics.fk import Pose, forward
 from armctl.kinematics.ik.loop import IKRun, iterate
 from armctl.kinematics.model import BASE, Arm
 from armctl.kinematics.settings import SolverSettings
@@ -41,14 +41,15 @@ def solve_free(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: So
         compiled = kernel().supports(settings)
     if compiled:
         return kernel().kernel_solve(arm, q0, targets, settings, path)
-    run = iterate(arm, q0, targets, settings, record_path=path)
+    run = iterate(arm, q0, targets, settings, record_path=path, compiled=False)
     if run.status in ("unreachable", "stalled"):
-        run = retry_swung(arm, q0, targets, settings, path, run)
+        run = retry_swung(arm, q0, targets, settings, path, run, compiled=False)
     return run
 
 
 def retry_swung(arm: Arm, q0: np.ndarray, targets: tuple[Target, ...],
-                settings: SolverSettings, path: bool, run: IKRun) -> IKRun:
+                settings: SolverSettings, path: bool, run: IKRun,
+                compiled: bool | None = None) -> IKRun:
     """Retry once from a swung start when the run came to rest (or stalled) farther from a lone
     target than the arm's geometry forces.
 
@@ -67,7 +68,7 @@ def retry_swung(arm: Arm, q0: np.ndarray, targets: tuple[Target, ...],
     seed = swung_start(arm, q0, target)
     if seed is None:
         return run
-    retry = iterate(arm, seed, targets, settings, record_path=path)
+    retry = iterate(arm, seed, targets, settings, record_path=path, compiled=compiled)
     if retry.error >= run.error:
         return run
     retry_path = None if retry.path is None else np.vstack([q0[None, :], retry.path])
@@ -116,11 +117,13 @@ def free_joints(arm: Arm, targets: Sequence[Target]) -> np.ndarray:
     return ~arm.ancestors[held].any(axis=0)
 
 
-def split_errors(arm: Arm, q: np.ndarray,
-                 targets: Sequence[Target]) -> tuple[float, float | None]:
+def split_errors(arm: Arm, q: np.ndarray, targets: Sequence[Target],
+                 pose: Pose | None = None) -> tuple[float, float | None]:
     """(the worst position error in m, the worst orientation error in rad or None without an
-    orientation target): two quantities in two units, never one max over both."""
-    pose = forward(arm, q)
+    orientation target): two quantities in two units, never one max over both. `pose` is
+    `forward(arm, q)` when the caller has it already."""
+    if pose is None:
+        pose = forward(arm, q)
     pos, ang = 0.0, None
     for t in targets:
         if t.position is not None:

@@ -32,7 +32,9 @@ from typing import NamedTuple
 import numpy as np
 
 from armctl.kinematics.fk import Pose, forward
+from armctl.kinematics.ik import step
 from armctl.kinematics.ik.methods import method_step, priority_step
+from armctl.kinematics.ik.step import MAX_TRIES, MIN_DAMPING
 from armctl.kinematics.model import Arm
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import (
@@ -44,9 +46,6 @@ from armctl.kinematics.targets import (
     task_error,
     task_jacobian,
 )
-
-MIN_DAMPING = 1e-6  # the floor λ adapts down to (m); below it JJᵀ + λ²I is numerically singular
-MAX_TRIES = 12  # step retries per iteration before the arm counts as unable to descend
 
 
 class StepContext(NamedTuple):
@@ -111,7 +110,7 @@ def split_task(targets: Sequence[Target]) -> TaskSplit:
 
 def scale_step(dq: np.ndarray, max_step: float) -> np.ndarray:
     """Uniform scaling to the max joint step (max-norm): the direction is kept, never distorted."""
-    big = float(np.max(np.abs(dq))) if dq.size else 0.0
+    big = float(np.abs(dq).max()) if dq.size else 0.0
     return dq * (max_step / big) if big > max_step else dq
 
 
@@ -223,89 +222,213 @@ def _propose(arm: Arm, q: np.ndarray, cost: _Cost, jac: np.ndarray, e: np.ndarra
     return _Proposal(np.zeros(arm.n), q, forward(arm, q), cost, lam if dls else damping)
 
 
-def _apply_filter(arm: Arm, q: np.ndarray, pose: Pose, jac: np.ndarray, e: np.ndarray,
-                  prop: _Proposal, targets: tuple[Target, ...], settings: SolverSettings,
-                  step_filter: StepFilter) -> np.ndarray:
+def _apply_filter(arm: Arm, ctx: StepContext, step_filter: StepFilter) -> np.ndarray:
     """The next q from the filter's step (scaled to max_step, clipped to the limits)."""
-    ctx = StepContext(q, pose, jac, e, prop.dq, settings, arm, targets)
     dq = np.asarray(step_filter(ctx), dtype=float)
-    if dq.shape != (arm.n,) or not np.all(np.isfinite(dq)):
+    if dq.shape != (arm.n,) or not np.isfinite(dq).all():
         raise ValueError(f"step filter returned {dq!r}; it must be {arm.n} finite numbers")
-    return arm.clamp(q + scale_step(dq, settings.max_step))
+    return arm.clamp(ctx.q + scale_step(dq, ctx.settings.max_step))
+
+
+class Engine:
+    """One arm, targets and settings in the compiled step (`ik.step`): `start` (its `begin`) at
+    a q0, then `propose` and `settle` on one scratch array, whose row blocks (the pose, the
+    Jacobian, the clamped error, the trial and the proposal) this reads without copying. A
+    caller that solves the same targets again (the control loop, every cycle) keeps one."""
+
+    def __init__(self, arm: Arm, targets: tuple[Target, ...], settings: SolverSettings) -> None:
+        self.targets = targets
+        self.arrays = step.arm_arrays(arm)
+        self.tgt = step.pack_targets(targets)
+        self.prm = step.params(arm.base, settings)
+        n, m = arm.n, sum(t.rows for t in targets)
+        ws = self.ws = np.empty(step.work_size(n, m))
+        self.st = np.empty(step.N_STATE)
+        self.q = np.empty(n)
+        self.held = 0
+        self.starts = ws[step.R_STARTS:step.R_STARTS + 2, :n].T
+        self.tips = ws[step.R_TIPS:step.R_TIPS + 2, :n].T
+        self.angles = ws[step.R_ANGLES, :n]
+        self.q_try, self.taken = ws[step.R_QTRY, :n], ws[step.R_TAKEN, :n]
+        self.ec = ws[step.R_EC, :m]
+        self.jac = ws[step.R_JAC:step.R_JAC + m, :n]
+
+    def start(self, q0: np.ndarray) -> None:
+        self.held = step.begin(*self.arrays, self.tgt, self.prm,
+                               np.ascontiguousarray(q0, dtype=float), self.q, self.st, self.ws)
+
+    @property
+    def worst(self) -> float:
+        return float(self.st[step.S_WORST])
+
+    def pose(self) -> Pose:
+        """A copy of the pose in the scratch (the next `propose` overwrites it)."""
+        return Pose(self.starts.copy(), self.tips.copy(), self.angles.copy())
+
+    def propose(self, q: np.ndarray, floor: float) -> bool:
+        return step.propose(*self.arrays, self.tgt, self.prm, q, self.st, self.ws, self.held,
+                            floor)
+
+    def settle(self, q: np.ndarray) -> None:
+        step.settle(self.arrays.parents, self.arrays.lengths, self.tgt, self.prm, q, self.st,
+                    self.ws)
+
+    def context(self, q: np.ndarray, pose: Pose, arm: Arm, targets: tuple[Target, ...],
+                settings: SolverSettings) -> StepContext:
+        return StepContext(q, pose, self.jac.copy(), self.ec.copy(), self.taken.copy(), settings,
+                           arm, targets)
+
+
+class Reference:
+    """The numpy oracle of `Engine`, with the same interface (`start`, `propose`, `settle`, the
+    pose, Jacobian, clamped error, trial and proposal of the last `propose`): the tests compare
+    the two iterate for iterate, and pinv and sdls run on it."""
+
+    def __init__(self, arm: Arm, targets: tuple[Target, ...], settings: SolverSettings) -> None:
+        self.arm, self.targets, self.settings = arm, targets, settings
+        self.split = split_task(targets)
+
+    def start(self, q0: np.ndarray) -> None:
+        self.q = self.arm.clamp(np.asarray(q0, dtype=float))
+        self.lam = max(self.settings.damping, MIN_DAMPING)
+        self.settle(self.q)
+
+    @property
+    def worst(self) -> float:
+        return self._worst
+
+    def pose(self) -> Pose:
+        """The pose at the current q (a new one replaces it, none is written in place)."""
+        return self._pose
+
+    def propose(self, q: np.ndarray, floor: float) -> bool:
+        self.jac = task_jacobian(self.arm, self._pose, self.targets)
+        self.ec = clamp_error(self._e, self.targets, self.settings.max_error,
+                              self.settings.gamma_max)
+        prop = _propose(self.arm, q, self._cost, self.jac, self.ec, self._e, self.targets,
+                        self.settings, self.lam, self.split, floor)
+        self.lam, self.taken, self.q_try = prop.damping, prop.dq, prop.q
+        moved = prop.q is not q
+        if moved:
+            self._take(prop.pose)
+        return moved
+
+    def settle(self, q: np.ndarray) -> None:
+        self._take(forward(self.arm, q))
+
+    def _take(self, pose: Pose) -> None:
+        self._pose = pose
+        self._e = task_error(pose, self.targets)
+        self._cost = _cost(pose, self.targets, self.split, self._e)
+        self._worst = float(np.max(target_errors(pose, self.targets))) if self.targets else 0.0
+
+    def context(self, q: np.ndarray, pose: Pose, arm: Arm, targets: tuple[Target, ...],
+                settings: SolverSettings) -> StepContext:
+        return StepContext(q, pose, self.jac, self.ec, self.taken, settings, arm, targets)
+
+
+def _use_compiled(settings: SolverSettings, compiled: bool | None) -> bool:
+    if compiled is None:
+        return step.supports(settings)
+    if compiled and not step.supports(settings):
+        raise ValueError(f"the compiled step has no method {settings.method!r}")
+    return compiled
+
+
+def _stepper(arm: Arm, targets: tuple[Target, ...], settings: SolverSettings,
+             compiled: bool | None, engine: Engine | None = None) -> Engine | Reference:
+    if not _use_compiled(settings, compiled):
+        return Reference(arm, targets, settings)
+    if engine is not None and engine.targets == targets:
+        return engine
+    return Engine(arm, targets, settings)
 
 
 def ik_step(arm: Arm, q: np.ndarray, targets: Sequence[Target], settings: SolverSettings,
-            step_filter: StepFilter | None = None) -> np.ndarray:
+            step_filter: StepFilter | None = None, compiled: bool | None = None) -> np.ndarray:
     """One iteration from `q` toward `targets`: the next q, inside the joint limits.
 
     A hold target (position None) holds where its tip is at this `q`; a controller that wants
-    it held where it was at the start resolves it once with `resolve_holds`.
+    it held where it was at the start resolves it once with `resolve_holds`. dls and transpose
+    run the compiled step (`compiled=False`: the numpy oracle), pinv and sdls the numpy one.
     """
     q = arm.clamp(np.asarray(q, dtype=float))
     targets = resolve_holds(arm, q, targets)
-    pose = forward(arm, q)
-    e_full = task_error(pose, targets)
-    jac = task_jacobian(arm, pose, targets)
-    e = clamp_error(e_full, targets, settings.max_error, settings.gamma_max)
-    lam = max(settings.damping, MIN_DAMPING)
-    split = split_task(targets)
-    prop = _propose(arm, q, _cost(pose, targets, split, e_full), jac, e, e_full, targets,
-                    settings, lam, split, lam)
+    eng = _stepper(arm, targets, settings, compiled)
+    eng.start(q)
+    pose = eng.pose() if step_filter is not None else None  # the pose at q, kept
+    moved = eng.propose(q, max(settings.damping, MIN_DAMPING))
     if step_filter is None:
-        return prop.q
-    return _apply_filter(arm, q, pose, jac, e, prop, targets, settings, step_filter)
+        return eng.q_try.copy() if moved else q
+    assert pose is not None
+    return _apply_filter(arm, eng.context(q, pose, arm, targets, settings), step_filter)
 
 
 def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: SolverSettings,
             step_filter: StepFilter | None = None,
             on_iterate: Callable[[int, np.ndarray], None] | None = None,
-            record_path: bool = False) -> IKRun:
+            record_path: bool = False, compiled: bool | None = None,
+            engine: Engine | None = None) -> IKRun:
     """Iterate from `q0` (clipped to the limits) until reached, at rest or out of iterations.
 
     Hold targets keep their tips where they are at `q0`. `on_iterate(k, q)` sees every iterate,
-    k = 0 for the start.
+    k = 0 for the start. dls and transpose take the compiled step (`ik.step`; without a filter
+    or callback the whole loop is one compiled call, `step.run`); `compiled=False` runs the
+    numpy oracle of the same step (`Reference`), which pinv and sdls always use. `engine` (an
+    `Engine` for these targets and settings) saves building one per call.
     """
     q = arm.clamp(np.asarray(q0, dtype=float))
     targets = resolve_holds(arm, q, targets)
-    split = split_task(targets)
-    tol = settings.tolerance
-    pose = forward(arm, q)
-    e_full = task_error(pose, targets)
-    cost = _cost(pose, targets, split, e_full)
-    worst = float(np.max(target_errors(pose, targets))) if targets else 0.0
-    lam = max(settings.damping, MIN_DAMPING)
+    if step_filter is None and on_iterate is None and _use_compiled(settings, compiled):
+        return _run(arm, q, targets, settings, record_path)
+    eng = _stepper(arm, targets, settings, compiled, engine)
+    eng.start(q)
+    q = eng.q.copy()
     path = [q] if record_path else None
     if on_iterate is not None:
         on_iterate(0, q)
     status = "stalled"
     k = 0
     while True:
-        if worst <= tol:
+        if eng.worst <= settings.tolerance:
             status = "reached"
             break
         if k >= settings.max_iterations:
             break
-        jac = task_jacobian(arm, pose, targets)
-        e = clamp_error(e_full, targets, settings.max_error, settings.gamma_max)
-        prop = _propose(arm, q, cost, jac, e, e_full, targets, settings, lam, split,
-                        damping_floor(settings, worst))
-        lam = prop.damping
-        if step_filter is None:
-            q_next, pose = prop.q, prop.pose
+        pose = eng.pose() if step_filter is not None else None  # the pose at q, kept
+        moved = eng.propose(q, damping_floor(settings, eng.worst))
+        if step_filter is not None:
+            assert pose is not None
+            q_next = _apply_filter(arm, eng.context(q, pose, arm, targets, settings),
+                                   step_filter)
+            eng.settle(q_next)
+        elif moved:
+            q_next = eng.q_try.copy()
         else:
-            q_next = _apply_filter(arm, q, pose, jac, e, prop, targets, settings, step_filter)
-            pose = forward(arm, q_next)
-        step = float(np.max(np.abs(q_next - q)))
+            q_next = q
+            eng.settle(q)
+        moved_by = float(np.abs(q_next - q).max())
         q = q_next
         k += 1
-        e_full = task_error(pose, targets)
-        cost = _cost(pose, targets, split, e_full)
-        worst = float(np.max(target_errors(pose, targets)))
         if path is not None:
             path.append(q)
         if on_iterate is not None:
             on_iterate(k, q)
-        if step < settings.rest_step:
-            status = "reached" if worst <= tol else "unreachable"
+        if moved_by < settings.rest_step:
+            status = "reached" if eng.worst <= settings.tolerance else "unreachable"
             break
-    return IKRun(status, q, worst, k, np.array(path) if path is not None else None)
+    return IKRun(status, q, eng.worst, k, np.array(path) if path is not None else None)
+
+
+def _run(arm: Arm, q: np.ndarray, targets: tuple[Target, ...], settings: SolverSettings,
+         record_path: bool) -> IKRun:
+    """The whole loop in one compiled call."""
+    n = arm.n
+    path = np.empty((settings.max_iterations + 1 if record_path else 0, n))
+    q_out = np.empty(n)
+    ws = np.empty(step.work_size(n, sum(t.rows for t in targets)))
+    code, worst, k = step.run(*step.arm_arrays(arm), step.pack_targets(targets),
+                              step.params(arm.base, settings), np.ascontiguousarray(q), path, 0,
+                              q_out, ws)
+    return IKRun(step.STATUS_NAMES[code], q_out, float(worst), k,
+                 path[:k + 1].copy() if record_path else None)

@@ -3,7 +3,7 @@
 A dls solve for the last tip of a serial chain starts from an analytic seed per target
 (`ik.batch_kernel`, chunks shared out to threads): most reachable rows are exact at the seed,
 the rest are refined by the same dls loop as single solves. Other cases (another link, a tree,
-`transpose`) run the unseeded kernel (`kernel._solve_many`, a numba prange), each row the same
+`transpose`) run the unseeded kernel (`kernel.kernel_solve_many`, on threads), each row the same
 as `solve_free` gives for that target alone.
 """
 
@@ -15,6 +15,8 @@ from typing import NamedTuple
 import numpy as np
 
 from armctl.errors import InputError
+from armctl.kinematics.free import distance_bound, solve_free
+from armctl.kinematics.ik.loop import IKRun, iterate
 from armctl.kinematics.ik.two_link import _near, elbow_branches
 from armctl.kinematics.model import Arm
 from armctl.kinematics.settings import SolverSettings
@@ -53,7 +55,6 @@ def solve_batch(arm: Arm, targets: np.ndarray, q0: np.ndarray,
     `compiled=False` runs the numpy reference of the same algorithm.
     """
     from armctl.kinematics.ik import batch_kernel, kernel
-    from armctl.kinematics.solve import solve_free
 
     settings = settings or SolverSettings()
     xy = np.ascontiguousarray(targets, dtype=float)
@@ -140,11 +141,9 @@ def _seeded_reference(arm: Arm, q0: np.ndarray, target: tuple[float, float],
                       settings: SolverSettings):
     """One row of the seeded batch in the numpy loop: seed, iterate, and the unseeded solve
     from q0 when the seeded run is left farther away than the geometry forces."""
-    from armctl.kinematics.ik.loop import IKRun, iterate
-    from armctl.kinematics.solve import distance_bound, solve_free
 
     goal = [Target(arm.n - 1, target)]
-    run = iterate(arm, seed_reference(arm, q0, target), goal, settings)
+    run = iterate(arm, seed_reference(arm, q0, target), goal, settings, compiled=False)
     if run.status == "reached" or run.error <= distance_bound(arm, goal[0]) + settings.tolerance:
         return run
     alt = solve_free(arm, q0, goal, settings, compiled=False)
