@@ -11,6 +11,7 @@ about N s" before the work starts; a warm cache never prints. N is what a cold f
 from __future__ import annotations
 
 import sys
+import time
 
 import numba  # after armctl.kinematics has set NUMBA_CACHE_DIR (_cache_dir)
 from numba.core import event
@@ -20,11 +21,19 @@ COMPILE_SECONDS = 15  # measured: cold `armctl solve config/problems/avoid_aroun
 
 
 class _Announce(event.Listener):
-    """Prints the compile notice once, at the first real compilation of an armctl kernel."""
+    """Prints the compile notice once, at the first real compilation of an armctl kernel, and
+    adds up the wall time spent compiling (outermost compiles only: a kernel compiles its
+    callees inside its own event)."""
 
     said = False
+    depth = 0
+    started = 0.0
+    total = 0.0
 
     def on_start(self, ev: event.Event) -> None:
+        if _Announce.depth == 0:
+            _Announce.started = time.perf_counter()
+        _Announce.depth += 1
         if _Announce.said:
             return
         func = getattr(ev.data.get("dispatcher"), "py_func", None)
@@ -34,7 +43,17 @@ class _Announce(event.Listener):
                   flush=True)
 
     def on_end(self, ev: event.Event) -> None:
-        pass
+        _Announce.depth = max(0, _Announce.depth - 1)
+        if _Announce.depth == 0:
+            _Announce.total += time.perf_counter() - _Announce.started
+
+
+def search_clock() -> float:
+    """Wall-clock seconds (`time.perf_counter`) less the time this process has spent compiling
+    kernels: the clock of a caller's explicit `time_limit`. A cap is about the search; a cold
+    JIT cache's one-off compile inside the first plan would otherwise cut it short, and the
+    answer would depend on the cache's state."""
+    return time.perf_counter() - _Announce.total
 
 
 event.register("numba:compile", _Announce())

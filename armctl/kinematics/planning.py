@@ -27,13 +27,11 @@ pose, each frame against the obstacles where they will be at its end (`drag`).
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
 from armctl.kinematics.avoidance import filter_for
 from armctl.kinematics.clearance import (
@@ -46,6 +44,7 @@ from armctl.kinematics.clearance import (
 from armctl.kinematics.fk import forward
 from armctl.kinematics.free import solve_free
 from armctl.kinematics.ik.loop import IKRun, StepFilter, ik_step
+from armctl.kinematics.jit import njit, search_clock
 from armctl.kinematics.model import Arm
 from armctl.kinematics.obstacles import Obstacle
 from armctl.kinematics.settings import SolverSettings
@@ -70,8 +69,9 @@ Box = tuple[np.ndarray, np.ndarray]
 
 class Budget:
     """Work left to spend: tree nodes, counted, and an optional wall-clock deadline
-    (`time.perf_counter()` seconds) that only a caller with a real-time duty passes (the
-    control loop). `cut_short` records that the deadline, not the count, ended the search."""
+    (`jit.search_clock()` seconds: compile time not counted) that only a caller with a
+    real-time duty passes (the control loop). `cut_short` records that the deadline, not the
+    count, ended the search."""
 
     def __init__(self, nodes: int, deadline: float | None = None) -> None:
         self.left = nodes
@@ -82,7 +82,7 @@ class Budget:
         """Take `nodes` if there are any left (and time, with a deadline); False when not."""
         if self.left <= 0:
             return False
-        if self.deadline is not None and time.perf_counter() > self.deadline:
+        if self.deadline is not None and search_clock() > self.deadline:
             self.cut_short = True
             self.left = 0
             return False
@@ -296,7 +296,7 @@ def collision_free_ik(space: Space, targets: Sequence[Target], settings: SolverS
     return Restarts(goals, best_q, best_err, iters, free_reached, resting)
 
 
-@njit(cache=True)
+@njit
 def _nearest(nodes, count, q):
     """Index of the node (among the first `count`) nearest q, Euclidean in joint space."""
     best, best_d = 0, np.inf

@@ -50,6 +50,7 @@ from armctl.kinematics.free import (
     swung_start,
 )
 from armctl.kinematics.ik.loop import IKRun, ik_step, iterate
+from armctl.kinematics.jit import search_clock
 from armctl.kinematics.model import Arm
 from armctl.kinematics.obstacles import Circle, HalfPlane, Obstacle
 from armctl.kinematics.planning import Budget, Space
@@ -84,7 +85,8 @@ def solve(problem: Problem, path: bool = False, time_limit: float | None = None)
     expires stops and the result has `cut_short` set.
     """
     t0 = time.perf_counter()
-    budget = Budget(problem.solver.plan_nodes, None if time_limit is None else t0 + time_limit)
+    budget = Budget(problem.solver.plan_nodes,
+                    None if time_limit is None else search_clock() + time_limit)
     if problem.obstacles:
         result = _with_obstacles(problem, path, budget)
     else:

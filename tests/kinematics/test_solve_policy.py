@@ -96,6 +96,22 @@ def test_a_wall_clock_cap_is_the_callers_and_a_result_it_cut_says_so() -> None:
     assert not full.cut_short and full.status == "reached"
 
 
+def test_a_wall_clock_cap_does_not_count_time_spent_compiling_kernels() -> None:
+    """A cold JIT cache compiles inside the first plan: that one-off must not spend the
+    caller's cap (the first `armctl move` on a fresh machine was 'cut short after 2 s')."""
+    import time
+
+    from numba.core import event
+
+    from armctl.kinematics.jit import search_clock
+
+    before = search_clock()
+    with event.trigger_event("numba:compile", data={"dispatcher": None}):
+        with event.trigger_event("numba:compile", data={"dispatcher": None}):  # a callee
+            time.sleep(0.3)
+    assert search_clock() - before < 0.15
+
+
 def test_plan_time_in_a_problem_file_is_one_line_naming_its_replacement(tmp_path, capsys):
     from armctl.cli import main
 
