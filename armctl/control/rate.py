@@ -6,7 +6,6 @@ the rate was kept (`LoopStats`), on the wall clock or the simulated one alike.
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
@@ -27,8 +26,10 @@ class LoopStats(NamedTuple):
 
 class Pacer:
     """Deadlines ``period`` apart from `start`; `wait` sleeps until the next one. A cycle that
-    ran past its deadline is an overrun: the ticks it missed are skipped, not made up in a
-    burst of back-to-back cycles."""
+    ran past its deadline is an overrun: the next cycle starts at once and the deadlines restart
+    from it, so missed ticks are neither made up in a burst of back-to-back cycles nor waited
+    out (waiting for the next tick of the old grid would idle the bus for most of a period after
+    every slightly late cycle and halve the rate; ROS's ``Rate::sleep`` resets the same way)."""
 
     def __init__(self, clock: Clock, period: float) -> None:
         self.clock = clock
@@ -49,8 +50,8 @@ class Pacer:
         now = self.clock.now()
         if now > self._deadline:
             self.overruns += 1
-            missed = math.floor((now - self._deadline) / self.period) + 1
-            self._deadline += missed * self.period
+            self._deadline = now
+            return
         self.clock.sleep(self._deadline - now)
 
     def stats(self) -> LoopStats:

@@ -21,6 +21,7 @@ import fcntl
 import logging
 import os
 import re
+import select
 import stat
 import tempfile
 from collections.abc import Sequence
@@ -51,9 +52,26 @@ class _Timing:
 
 class SerialPort(_Timing, PortHandler):
     """The SDK's serial PortHandler with configurable timing; ``closePort`` also releases the
-    port's lock when `open_locked` took one."""
+    port's lock when `open_locked` took one; ``readPort`` waits for bytes without a busy core."""
 
     lock: PortLock | None = None
+
+    def readPort(self, length: int) -> bytes:  # noqa: N802 (SDK's name)
+        """The SDK's read (pyserial, timeout 0: whatever is there, at most ``length``), after
+        blocking in select() until a byte is there or the status timeout runs out.
+
+        Why: the SDK's packet code calls this in a loop until its timeout, so with nothing to
+        read yet it spins a core at 100 % for the whole reply time; on a machine with few cores
+        that starves the very process producing the reply (a pty simulator, other work). The
+        packet code, the bytes returned and the timeout results stay the SDK's: the wait ends
+        at the same deadline ``isPacketTimeout`` checks and returns as soon as data arrives.
+        """
+        if length > 0 and os.name == "posix" and self.ser is not None:
+            wait_ms = self.packet_timeout - self.getTimeSinceStart()
+            if wait_ms > 0:
+                with contextlib.suppress(OSError, ValueError):  # the read below reports it
+                    select.select([self.ser.fileno()], [], [], wait_ms / 1000.0)
+        return self.ser.read(length)
 
     def closePort(self) -> None:  # noqa: N802 (SDK's name)
         try:

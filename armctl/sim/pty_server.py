@@ -41,17 +41,32 @@ _TERMIOS_BAUD = {
 _TCGETS2 = 0x802C542A
 _TERMIOS2_SIZE = 44
 _OSPEED_OFFSET = 40
-_SPIN_S = 0.0002  # sleep until this close to a paced deadline, then spin (longer spins
-# starve a busy-polling client on a shared 2-core machine)
+_TIMER_SLACK_NS = 1000  # the serving thread's timer slack (Linux default 50 µs)
+_PR_SET_TIMERSLACK = 29  # <linux/prctl.h>
+
+
+def _tight_timer_slack() -> None:
+    """Let this thread's sleeps end within ~1 µs of their deadline instead of up to 50 µs late
+    (prctl(2) PR_SET_TIMERSLACK; Linux only, a no-op elsewhere). A 1 Mbaud status packet lasts
+    150 µs, so the default slack alone would be a third of one."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_TIMERSLACK, _TIMER_SLACK_NS, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
 
 
 def _sleep_until(deadline: float) -> None:
-    """Wait until ``time.perf_counter()`` reaches ``deadline`` (sleep, then a short spin)."""
+    """Sleep until ``time.perf_counter()`` reaches ``deadline``, without spinning: a spinning
+    server takes one of the few cores the client needs to answer, wake up and compute (on Linux
+    both clocks are CLOCK_MONOTONIC and Python sleeps with clock_nanosleep, so with the tight
+    timer slack the wake-up is the scheduler's latency, not a spin's burnt core)."""
     remaining = deadline - time.perf_counter()
-    if remaining > _SPIN_S:
-        time.sleep(remaining - _SPIN_S)
-    while time.perf_counter() < deadline:  # no sleep(0): a yield can cost a whole time slice
-        pass
+    if remaining > 0:
+        time.sleep(remaining)
 
 
 class PtyServer:
@@ -84,6 +99,8 @@ class PtyServer:
     def serve_forever(self, poll_s: float = 0.05) -> None:
         """Answer instruction packets until `stop` (from a signal handler or another thread)."""
         self._serving = True
+        if self.pace:
+            _tight_timer_slack()
         try:
             while not self._stop.is_set():
                 ready, _, _ = select.select([self._master], [], [], poll_s)
