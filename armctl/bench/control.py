@@ -424,3 +424,151 @@ def _paced_run(config: Any, seconds: float) -> tuple[int, float, int]:
             ctl.cycle()
             k += 1
         return k, time.monotonic() - start, ctl.stats().overruns - before
+
+
+def _traced_server(conn: Any, servos: list[tuple[int, str]], baudrate: int) -> None:
+    """A child process: the paced pty server of `sim serve --pace --return-delay-us 0` with its
+    timing hook on; sends the pty's path, serves until told to stop, then sends the trace."""
+    import threading
+
+    from armctl.sim.chain import SimChain
+    from armctl.sim.clock import WallClock
+    from armctl.sim.pty_server import PtyServer
+
+    chain = SimChain.from_servos(servos, clock=WallClock(), baudrate=baudrate)
+    for servo in chain.servos:
+        servo.set_value("Return Delay Time", 0)
+    server = PtyServer(chain, pace=True)
+    server.trace = []
+    conn.send(server.path)
+
+    def wait_for_stop() -> None:
+        conn.recv()
+        server.stop()
+
+    threading.Thread(target=wait_for_stop, daemon=True).start()
+    server.serve_forever(poll_s=0.01)
+    conn.send(server.trace)
+
+
+STAGES = ("server_hears", "line_busy", "wire", "server_late", "client_wakes", "host",
+          "after_write")
+
+
+def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
+                 baudrate: int = 1_000_000) -> dict[str, Any]:
+    """Where one cycle's time goes on the paced pty server (median µs per cycle), from the
+    server's timing hook and the client's port writes and reads on one monotonic clock:
+
+    - ``server_hears``: the sync read instruction written -> the server has read it;
+    - ``line_busy``: the server's wire still carrying the previous sync write (bus time);
+    - ``wire``: instruction and the three statuses at 10 bits a byte (bus time);
+    - ``server_late``: the last status due -> written (the server's wake-up);
+    - ``client_wakes``: the last status written -> the client has read it;
+    - ``host``: that read -> the sync write written (decode, IK, motion, guard, encode);
+    - ``after_write``: the sync write -> the next sync read instruction (log, rate keeping).
+
+    The stages of a cycle add up to its period; only ``line_busy`` and ``wire`` are the bus's.
+    """
+    import multiprocessing
+    import tempfile
+    from pathlib import Path
+
+    from armctl.control.session import session
+    from armctl.errors import ArmctlError
+    from armctl.hal.arm import nominal_for
+    from armctl.hal.calibration import save_calibration
+
+    config = bench_config()
+    ctx = multiprocessing.get_context("spawn")
+    here, there = ctx.Pipe()
+    child = ctx.Process(target=_traced_server, daemon=True,
+                        args=(there, [(s.id, s.model.name) for s in config.servos], baudrate))
+    child.start()
+    writes: list[tuple[float, int]] = []
+    reads: list[tuple[float, int]] = []
+    marks: list[tuple[int, int]] = []
+    trace: list[tuple[str, float, float]] = []
+    try:
+        if not here.poll(60):
+            return {"error": "the paced server did not start"}
+        path = here.recv()
+        with tempfile.TemporaryDirectory() as tmp:
+            calib = Path(tmp) / "nominal.yaml"
+            save_calibration(nominal_for(config), calib)
+            paced = replace(config, calibration=calib,
+                            bus=replace(config.bus, port=path, baudrate=baudrate,
+                                        latency_timer_ms=1.0, timeout_ms=20.0),
+                            control=replace(config.control, rate_hz=rate_hz))
+            try:
+                with session(paced) as ctl:
+                    for _ in range(200):  # settle in, as in `paced_bus`
+                        ctl.cycle()
+                    port = ctl.joints.port
+                    write, read = port.writePort, port.readPort
+
+                    def timed_write(packet: Any) -> int:
+                        writes.append((time.perf_counter(), len(packet)))
+                        return write(packet)
+
+                    def timed_read(length: int) -> bytes:
+                        data = read(length)
+                        if data:
+                            reads.append((time.perf_counter(), len(data)))
+                        return data
+
+                    port.writePort, port.readPort = timed_write, timed_read
+                    end = time.monotonic() + seconds
+                    while time.monotonic() < end:
+                        marks.append((len(writes), len(reads)))
+                        ctl.cycle()
+                    marks.append((len(writes), len(reads)))
+                    port.writePort, port.readPort = write, read
+            except ArmctlError as exc:
+                return {"error": str(exc)}
+    finally:
+        here.send("stop")
+        if here.poll(30):
+            trace = here.recv()
+        child.join(10)
+        if child.is_alive():
+            child.kill()
+    return _stages(writes, reads, marks, trace)
+
+
+def _stages(writes: list[tuple[float, int]], reads: list[tuple[float, int]],
+            marks: list[tuple[int, int]], trace: list[tuple[str, float, float]]
+            ) -> dict[str, Any]:
+    """Match the client's writes and reads of each cycle with the server's trace."""
+    import bisect
+
+    ins = [(a, b) for kind, a, b in trace if kind == "in"]
+    outs = [(a, b) for kind, a, b in trace if kind == "out"]
+    in_at = [a for a, _ in ins]
+    out_written = [b for _, b in outs]
+    rows: dict[str, list[float]] = {k: [] for k in STAGES}
+    periods = []
+    for (w0, r0), (w1, r1) in zip(marks, marks[1:], strict=False):
+        if w1 - w0 != 2 or r1 == r0 or w1 >= len(writes):  # a retry or the last cycle
+            continue
+        w_read, w_write, w_next = writes[w0][0], writes[w0 + 1][0], writes[w1][0]
+        last_read = reads[r1 - 1][0]
+        i = bisect.bisect_left(in_at, w_read)
+        j = bisect.bisect_right(out_written, last_read) - 1
+        if i >= len(ins) or j < 0 or outs[j][1] < ins[i][0]:
+            continue
+        received, start = ins[i]
+        due, written = outs[j]
+        parts = (received - w_read, start - received, due - start, written - due,
+                 last_read - written, w_write - last_read, w_next - w_write)
+        for key, value in zip(STAGES, parts, strict=True):
+            rows[key].append(value * 1e6)
+        periods.append((w_next - w_read) * 1e6)
+    if not periods:
+        return {"error": "no cycle could be matched with the server's trace"}
+    out: dict[str, Any] = {"cycles": len(periods),
+                           "period_us_median": float(np.median(periods)),
+                           "period_us_mean": float(np.mean(periods))}
+    out.update({f"{k}_us_median": float(np.median(v)) for k, v in rows.items()})
+    out.update({f"{k}_us_mean": float(np.mean(v)) for k, v in rows.items()})
+    return out

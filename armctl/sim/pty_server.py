@@ -92,6 +92,10 @@ class PtyServer:
         self._serving = False
         self._line_free_at = 0.0  # paced: when the last byte put on the "wire" has arrived
         self.packets_out = 0
+        # A timing hook (`armctl bench control`): set to a list and each packet read appends
+        # ("in", read at, wire start) and each status ("out", due at, written at), perf_counter
+        # seconds (CLOCK_MONOTONIC on Linux, so comparable with a client's in another process).
+        self.trace: list[tuple[str, float, float]] | None = None
 
     def stop(self) -> None:
         self._stop.set()
@@ -126,8 +130,12 @@ class PtyServer:
             replies = self.chain.handle(data, baudrate=baudrate)
         # The instruction's last byte is in; it could not start before the line was free (a
         # sync write followed at once by a sync read queues behind it, as on a wire).
-        t = max(received, self._line_free_at) + len(data) * byte_s
+        start = max(received, self._line_free_at)
+        t = start + len(data) * byte_s
         self._line_free_at = t
+        trace = self.trace
+        if trace is not None:
+            trace.append(("in", received, start))
         for reply in replies:
             t += reply.delay_s + len(reply.data) * byte_s
             self._line_free_at = t
@@ -139,6 +147,8 @@ class PtyServer:
                 os.write(self._master, reply.data)
             except BlockingIOError:
                 continue  # the client's input queue is full: the status is lost
+            if trace is not None:
+                trace.append(("out", t, time.perf_counter()))
             self.packets_out += 1
 
     def client_baudrate(self) -> int | None:

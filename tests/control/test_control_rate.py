@@ -1,0 +1,65 @@
+"""Rate keeping: a late cycle is followed at once, then the period is kept from it."""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+from armctl.control.rate import Pacer
+
+
+class StepClock:
+    """Time moves only when told: work by `work`, waiting by `sleep` (recorded)."""
+
+    simulated: ClassVar[bool] = True
+
+    def __init__(self) -> None:
+        self.t = 0.0
+        self.sleeps: list[float] = []
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep(self, dt: float) -> None:
+        self.sleeps.append(dt)
+        self.t += max(dt, 0.0)
+
+    def work(self, dt: float) -> None:
+        self.t += dt
+
+
+def test_cycles_on_time_sleep_to_the_next_tick() -> None:
+    clock = StepClock()
+    pacer = Pacer(clock, 1.0)
+    for _ in range(3):
+        clock.work(0.25)
+        pacer.wait(0.25)
+    assert clock.sleeps == [0.75, 0.75, 0.75]
+    assert clock.t == 3.0
+    assert pacer.overruns == 0
+
+
+def test_a_late_cycle_is_followed_at_once_and_then_gets_a_full_period() -> None:
+    clock = StepClock()
+    pacer = Pacer(clock, 1.0)
+    clock.work(1.5)  # half a period late
+    pacer.wait(1.5)
+    assert clock.sleeps == []  # no idling to the old grid's next tick (2.0)
+    assert pacer.overruns == 1
+    clock.work(0.25)
+    pacer.wait(0.25)
+    assert clock.sleeps == [0.75]  # not a catch-up burst: a whole period after the late one
+    assert clock.t == 2.5
+    stats = pacer.stats()
+    assert (stats.cycles, stats.overruns, stats.worst_cycle_s) == (2, 1, 1.5)
+    assert stats.rate_hz == 2 / 2.5
+
+
+def test_back_to_back_late_cycles_run_as_fast_as_they_can() -> None:
+    clock = StepClock()
+    pacer = Pacer(clock, 1.0)
+    for _ in range(4):
+        clock.work(1.1)  # a bus slower than the requested rate
+        pacer.wait(1.1)
+    assert clock.sleeps == []
+    assert pacer.overruns == 4
+    assert abs(pacer.stats().rate_hz - 1 / 1.1) < 1e-9
