@@ -302,9 +302,11 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
     terminal = teleop_terminal(args.seconds)
     keys = random_keys(args.presses)
     paced = paced_bus(args.seconds, args.paced_rate) if args.paced_rate > 0 else None
+    stages = paced_stages(args.seconds, args.paced_rate) if args.paced_rate > 0 else None
     if args.json:
         print(json.dumps({"cycle": cost, "teleop": rates, "teleop_terminal": terminal,
-                          "random_keys": keys, "paced_bus": paced}, indent=2))
+                          "random_keys": keys, "paced_bus": paced, "paced_stages": stages},
+                         indent=2))
         return 0
     print(f"control cycle ({cost['scene']}, {cost['cycles']} cycles, simulated servos "
           "subtracted)")
@@ -346,7 +348,18 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
         print(f"paced bus (sim serve --pace, {paced['baud'] // 1000} kbaud, Return Delay 0, "
               f"rate_hz {paced['rate_hz']:g}): {paced['achieved_hz']:.0f} cycles/s, "
               f"{paced['share_of_limit'] * 100:.0f}% of the bus's {paced['bus_limit_hz']:.0f}; "
-              f"{paced['overruns']} overruns in {paced['cycles']} cycles")
+              f"{paced['overruns']} overruns in {paced['cycles']} cycles (load average "
+              f"{paced['load_avg']:.1f})")
+    if stages is None:
+        pass
+    elif "error" in stages:
+        print(f"  where the time goes: not measured ({stages['error']})")
+    else:
+        print(f"  where a cycle's time goes ({stages['cycles']} cycles, median / mean µs): "
+              f"period {stages['period_us_median']:.0f} / {stages['period_us_mean']:.0f}")
+        print("    " + ", ".join(f"{name.replace('_', ' ')} {stages[name + '_us_median']:.0f} / "
+                                 f"{stages[name + '_us_mean']:.0f}" for name in STAGES))
+        print("    (bus: line busy + wire; the rest is the host's: wake-ups, compute, bookkeeping)")
     return 0
 
 
@@ -356,6 +369,7 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
     0) over its pty, at ``rate_hz``: the rate achieved and the overruns against the bus's
     theoretical limit (one sync write and one sync read of 3 servos a cycle, 10 bits a byte).
     ``{"error": ...}`` where the server cannot be started or misses its statuses."""
+    import os
     import re
     import subprocess
     import sys
@@ -377,6 +391,7 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
         if match is None:
             return {"error": (first + (server.stderr.read() if server.poll() is not None
                                        and server.stderr else ""))[-300:]}
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
         with tempfile.TemporaryDirectory() as tmp:
             calib = Path(tmp) / "nominal.yaml"
             save_calibration(nominal_for(config), calib)
@@ -399,7 +414,8 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
     limit = baudrate / (BITS_PER_BYTE * bytes_per_cycle)
     achieved = cycles / elapsed
     return {"rate_hz": rate_hz, "baud": baudrate, "cycles": cycles, "achieved_hz": achieved,
-            "bus_limit_hz": limit, "share_of_limit": achieved / limit, "overruns": overruns}
+            "bus_limit_hz": limit, "share_of_limit": achieved / limit, "overruns": overruns,
+            "load_avg": load}
 
 
 def _paced_run(config: Any, seconds: float) -> tuple[int, float, int]:
@@ -541,6 +557,7 @@ def _stages(writes: list[tuple[float, int]], reads: list[tuple[float, int]],
             ) -> dict[str, Any]:
     """Match the client's writes and reads of each cycle with the server's trace."""
     import bisect
+    import os
 
     ins = [(a, b) for kind, a, b in trace if kind == "in"]
     outs = [(a, b) for kind, a, b in trace if kind == "out"]
@@ -567,6 +584,7 @@ def _stages(writes: list[tuple[float, int]], reads: list[tuple[float, int]],
     if not periods:
         return {"error": "no cycle could be matched with the server's trace"}
     out: dict[str, Any] = {"cycles": len(periods),
+                           "load_avg": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
                            "period_us_median": float(np.median(periods)),
                            "period_us_mean": float(np.mean(periods))}
     out.update({f"{k}_us_median": float(np.median(v)) for k, v in rows.items()})
