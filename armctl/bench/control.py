@@ -355,8 +355,10 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
     elif "error" in stages:
         print(f"  where the time goes: not measured ({stages['error']})")
     else:
-        print(f"  where a cycle's time goes ({stages['cycles']} cycles, median / mean µs): "
-              f"period {stages['period_us_median']:.0f} / {stages['period_us_mean']:.0f}")
+        print(f"  where a cycle's time goes (a second paced run: {stages['achieved_hz']:.0f} "
+              f"cycles/s; {stages['cycles']} cycles matched, {stages['left_out']} with a retry "
+              f"left out; median / mean µs): period {stages['period_us_median']:.0f} / "
+              f"{stages['period_us_mean']:.0f}")
         print("    " + ", ".join(f"{name.replace('_', ' ')} {stages[name + '_us_median']:.0f} / "
                                  f"{stages[name + '_us_mean']:.0f}" for name in STAGES))
         print("    (bus: line busy + wire; the rest is the host's: wake-ups, compute, bookkeeping)")
@@ -534,11 +536,12 @@ def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
                         return data
 
                     port.writePort, port.readPort = timed_write, timed_read
-                    end = time.monotonic() + seconds
-                    while time.monotonic() < end:
+                    start = time.monotonic()
+                    while time.monotonic() - start < seconds:
                         marks.append((len(writes), len(reads)))
                         ctl.cycle()
                     marks.append((len(writes), len(reads)))
+                    elapsed = time.monotonic() - start
                     port.writePort, port.readPort = write, read
             except ArmctlError as exc:
                 return {"error": str(exc)}
@@ -549,7 +552,10 @@ def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
         child.join(10)
         if child.is_alive():
             child.kill()
-    return _stages(writes, reads, marks, trace)
+    out = _stages(writes, reads, marks, trace)
+    if "error" not in out:  # the rate over every cycle, the ones left out (retries) included
+        out.update(achieved_hz=(len(marks) - 1) / elapsed, left_out=len(marks) - 1 - out["cycles"])
+    return out
 
 
 def _stages(writes: list[tuple[float, int]], reads: list[tuple[float, int]],
