@@ -375,12 +375,8 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
     import re
     import subprocess
     import sys
-    import tempfile
-    from pathlib import Path
 
     from armctl.errors import ArmctlError
-    from armctl.hal.arm import nominal_for
-    from armctl.hal.calibration import save_calibration
 
     config = bench_config()
     cli = "import sys; from armctl.cli import main; sys.exit(main(sys.argv[1:]))"
@@ -394,17 +390,10 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
             return {"error": (first + (server.stderr.read() if server.poll() is not None
                                        and server.stderr else ""))[-300:]}
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
-        with tempfile.TemporaryDirectory() as tmp:
-            calib = Path(tmp) / "nominal.yaml"
-            save_calibration(nominal_for(config), calib)
-            paced = replace(config, calibration=calib,
-                            bus=replace(config.bus, port=match[1], baudrate=baudrate,
-                                        latency_timer_ms=1.0, timeout_ms=20.0),
-                            control=replace(config.control, rate_hz=rate_hz))
-            try:
-                cycles, elapsed, overruns = _paced_run(paced, seconds)
-            except ArmctlError as exc:  # a pty server starved of CPU misses its statuses
-                return {"error": str(exc)}
+        try:
+            cycles, elapsed, overruns = _paced_on(config, match[1], baudrate, rate_hz, seconds)
+        except ArmctlError as exc:  # a pty server starved of CPU misses its statuses
+            return {"error": str(exc)}
     finally:
         server.send_signal(2)
         try:
@@ -420,8 +409,30 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
             "load_avg": load}
 
 
-def _paced_run(config: Any, seconds: float) -> tuple[int, float, int]:
-    """Cycles run, wall seconds and overruns of a session on `config` sweeping a circle."""
+def _paced_on(config: Any, port: str, baudrate: int, rate_hz: float, seconds: float,
+              before_cycle: Callable[[Any], None] | None = None) -> tuple[int, float, int]:
+    """`_paced_run` of ``config`` on ``port`` at ``baudrate`` and ``rate_hz``, with the nominal
+    calibration and a 1 ms latency timer (what a tuned USB adapter has)."""
+    import tempfile
+    from pathlib import Path
+
+    from armctl.hal.arm import nominal_for
+    from armctl.hal.calibration import save_calibration
+
+    with tempfile.TemporaryDirectory() as tmp:
+        calib = Path(tmp) / "nominal.yaml"
+        save_calibration(nominal_for(config), calib)
+        paced = replace(config, calibration=calib,
+                        bus=replace(config.bus, port=port, baudrate=baudrate,
+                                    latency_timer_ms=1.0, timeout_ms=20.0),
+                        control=replace(config.control, rate_hz=rate_hz))
+        return _paced_run(paced, seconds, before_cycle)
+
+
+def _paced_run(config: Any, seconds: float,
+               before_cycle: Callable[[Any], None] | None = None) -> tuple[int, float, int]:
+    """Cycles run, wall seconds and overruns of a session on `config` sweeping a circle;
+    ``before_cycle(ctl)`` is called before each measured cycle."""
     from armctl.control.session import session
     from armctl.errors import SafetyStop
     from armctl.kinematics.targets import Target
@@ -439,6 +450,8 @@ def _paced_run(config: Any, seconds: float) -> tuple[int, float, int]:
                 with contextlib.suppress(SafetyStop):  # points inside a post are refused
                     ctl.set_targets([Target(config.arm.n - 1,
                                             (r * math.cos(a), r * math.sin(a)))])
+            if before_cycle is not None:
+                before_cycle(ctl)
             ctl.cycle()
             k += 1
         return k, time.monotonic() - start, ctl.stats().overruns - before
@@ -489,13 +502,8 @@ def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
     The stages of a cycle add up to its period; only ``line_busy`` and ``wire`` are the bus's.
     """
     import multiprocessing
-    import tempfile
-    from pathlib import Path
 
-    from armctl.control.session import session
     from armctl.errors import ArmctlError
-    from armctl.hal.arm import nominal_for
-    from armctl.hal.calibration import save_calibration
 
     config = bench_config()
     ctx = multiprocessing.get_context("spawn")
@@ -511,40 +519,30 @@ def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
         if not here.poll(60):
             return {"error": "the paced server did not start"}
         path = here.recv()
-        with tempfile.TemporaryDirectory() as tmp:
-            calib = Path(tmp) / "nominal.yaml"
-            save_calibration(nominal_for(config), calib)
-            paced = replace(config, calibration=calib,
-                            bus=replace(config.bus, port=path, baudrate=baudrate,
-                                        latency_timer_ms=1.0, timeout_ms=20.0),
-                            control=replace(config.control, rate_hz=rate_hz))
-            try:
-                with session(paced) as ctl:
-                    for _ in range(200):  # settle in, as in `paced_bus`
-                        ctl.cycle()
-                    port = ctl.joints.port
-                    write, read = port.writePort, port.readPort
 
-                    def timed_write(packet: Any) -> int:
-                        writes.append((time.perf_counter(), len(packet)))
-                        return write(packet)
+        def mark(ctl: Any) -> None:
+            """Time-stamp the port's writes and reads (from the first measured cycle on)."""
+            port = ctl.joints.port
+            if not marks:
+                write, read = port.writePort, port.readPort
 
-                    def timed_read(length: int) -> bytes:
-                        data = read(length)
-                        if data:
-                            reads.append((time.perf_counter(), len(data)))
-                        return data
+                def timed_write(packet: Any) -> int:
+                    writes.append((time.perf_counter(), len(packet)))
+                    return write(packet)
 
-                    port.writePort, port.readPort = timed_write, timed_read
-                    start = time.monotonic()
-                    while time.monotonic() - start < seconds:
-                        marks.append((len(writes), len(reads)))
-                        ctl.cycle()
-                    marks.append((len(writes), len(reads)))
-                    elapsed = time.monotonic() - start
-                    port.writePort, port.readPort = write, read
-            except ArmctlError as exc:
-                return {"error": str(exc)}
+                def timed_read(length: int) -> bytes:
+                    data = read(length)
+                    if data:
+                        reads.append((time.perf_counter(), len(data)))
+                    return data
+
+                port.writePort, port.readPort = timed_write, timed_read
+            marks.append((len(writes), len(reads)))
+
+        try:
+            cycles, elapsed, _ = _paced_on(config, path, baudrate, rate_hz, seconds, mark)
+        except ArmctlError as exc:
+            return {"error": str(exc)}
     finally:
         here.send("stop")
         if here.poll(30):
@@ -554,7 +552,7 @@ def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
             child.kill()
     out = _stages(writes, reads, marks, trace)
     if "error" not in out:  # the rate over every cycle, the ones left out (retries) included
-        out.update(achieved_hz=(len(marks) - 1) / elapsed, left_out=len(marks) - 1 - out["cycles"])
+        out.update(achieved_hz=cycles / elapsed, left_out=cycles - out["cycles"])
     return out
 
 
