@@ -552,7 +552,8 @@ def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
             child.kill()
     out = _stages(writes, reads, marks, trace)
     if "error" not in out:  # the rate over every cycle, the ones left out (retries) included
-        out.update(achieved_hz=cycles / elapsed, left_out=cycles - out["cycles"])
+        # (the last cycle has no next one to end it, so it is never matched)
+        out.update(achieved_hz=cycles / elapsed, left_out=cycles - 1 - out["cycles"])
     return out
 
 
