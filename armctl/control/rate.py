@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from armctl.clock import Clock
+from armctl.clock import Clock, tight_timer_slack
 
 
 class LoopStats(NamedTuple):
@@ -40,6 +40,11 @@ class Pacer:
         self._work: list[float] = []
 
     def start(self) -> None:
+        """Restart the deadlines from now. On the wall clock the calling thread's sleeps are
+        also made to end within 1 µs of the deadline (`tight_timer_slack`), not up to 50 µs
+        late: at 1 kHz the default slack alone is 5 % of a period."""
+        if not self.clock.simulated:
+            tight_timer_slack()
         self._t0 = self.clock.now()
         self._deadline = self._t0
 

@@ -26,6 +26,7 @@ import threading
 import time
 import tty
 
+from armctl.clock import tight_timer_slack
 from armctl.sim.chain import SimChain
 from armctl.sim.clock import SimClock
 
@@ -41,24 +42,6 @@ _TERMIOS_BAUD = {
 _TCGETS2 = 0x802C542A
 _TERMIOS2_SIZE = 44
 _OSPEED_OFFSET = 40
-_TIMER_SLACK_NS = 1000  # the serving thread's timer slack (Linux default 50 µs)
-_PR_SET_TIMERSLACK = 29  # <linux/prctl.h>
-
-
-def _tight_timer_slack() -> None:
-    """Let this thread's sleeps end within ~1 µs of their deadline instead of up to 50 µs late
-    (prctl(2) PR_SET_TIMERSLACK; Linux only, a no-op elsewhere). A 1 Mbaud status packet lasts
-    150 µs, so the default slack alone would be a third of one."""
-    if not sys.platform.startswith("linux"):
-        return
-    try:
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_TIMERSLACK, _TIMER_SLACK_NS, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
-
-
 def _sleep_until(deadline: float) -> None:
     """Sleep until ``time.perf_counter()`` reaches ``deadline``, without spinning: a spinning
     server takes one of the few cores the client needs to answer, wake up and compute (on Linux
@@ -104,7 +87,7 @@ class PtyServer:
         """Answer instruction packets until `stop` (from a signal handler or another thread)."""
         self._serving = True
         if self.pace:
-            _tight_timer_slack()
+            tight_timer_slack()
         try:
             while not self._stop.is_set():
                 ready, _, _ = select.select([self._master], [], [], poll_s)

@@ -2,9 +2,17 @@
 
 from __future__ import annotations
 
+import ctypes
+import sys
+import threading
 from typing import ClassVar
 
+import pytest
+
+from armctl.clock import WallClock
 from armctl.control.rate import Pacer
+
+PR_GET_TIMERSLACK = 30  # <linux/prctl.h>
 
 
 class StepClock:
@@ -63,3 +71,19 @@ def test_back_to_back_late_cycles_run_as_fast_as_they_can() -> None:
     assert clock.sleeps == []
     assert pacer.overruns == 4
     assert abs(pacer.stats().rate_hz - 1 / 1.1) < 1e-9
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_TIMERSLACK is Linux's")
+def test_a_wall_clock_pacer_makes_its_thread_sleep_to_the_microsecond() -> None:
+    libc = ctypes.CDLL(None)
+    slack: list[int] = []
+
+    def loop_thread() -> None:
+        slack.append(libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0))
+        Pacer(WallClock(), 0.001).start()
+        slack.append(libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0))
+
+    thread = threading.Thread(target=loop_thread)
+    thread.start()
+    thread.join()
+    assert slack[1] == 1000
