@@ -42,6 +42,8 @@ _TERMIOS_BAUD = {
 _TCGETS2 = 0x802C542A
 _TERMIOS2_SIZE = 44
 _OSPEED_OFFSET = 40
+
+
 def _sleep_until(deadline: float) -> None:
     """Sleep until ``time.perf_counter()`` reaches ``deadline``, without spinning: a spinning
     server takes one of the few cores the client needs to answer, wake up and compute (on Linux
