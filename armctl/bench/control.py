@@ -302,9 +302,11 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
     terminal = teleop_terminal(args.seconds)
     keys = random_keys(args.presses)
     paced = paced_bus(args.seconds, args.paced_rate) if args.paced_rate > 0 else None
+    stages = paced_stages(args.seconds, args.paced_rate) if args.paced_rate > 0 else None
     if args.json:
         print(json.dumps({"cycle": cost, "teleop": rates, "teleop_terminal": terminal,
-                          "random_keys": keys, "paced_bus": paced}, indent=2))
+                          "random_keys": keys, "paced_bus": paced, "paced_stages": stages},
+                         indent=2))
         return 0
     print(f"control cycle ({cost['scene']}, {cost['cycles']} cycles, simulated servos "
           "subtracted)")
@@ -346,7 +348,20 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
         print(f"paced bus (sim serve --pace, {paced['baud'] // 1000} kbaud, Return Delay 0, "
               f"rate_hz {paced['rate_hz']:g}): {paced['achieved_hz']:.0f} cycles/s, "
               f"{paced['share_of_limit'] * 100:.0f}% of the bus's {paced['bus_limit_hz']:.0f}; "
-              f"{paced['overruns']} overruns in {paced['cycles']} cycles")
+              f"{paced['overruns']} overruns in {paced['cycles']} cycles (load average "
+              f"{paced['load_avg']:.1f})")
+    if stages is None:
+        pass
+    elif "error" in stages:
+        print(f"  where the time goes: not measured ({stages['error']})")
+    else:
+        print(f"  where a cycle's time goes (a second paced run: {stages['achieved_hz']:.0f} "
+              f"cycles/s; {stages['cycles']} cycles matched, {stages['left_out']} with a retry "
+              f"left out; median / mean µs): period {stages['period_us_median']:.0f} / "
+              f"{stages['period_us_mean']:.0f}")
+        print("    " + ", ".join(f"{name.replace('_', ' ')} {stages[name + '_us_median']:.0f} / "
+                                 f"{stages[name + '_us_mean']:.0f}" for name in STAGES))
+        print("    (bus: line busy + wire; the rest is the host's: wake-ups, compute, bookkeeping)")
     return 0
 
 
@@ -356,15 +371,12 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
     0) over its pty, at ``rate_hz``: the rate achieved and the overruns against the bus's
     theoretical limit (one sync write and one sync read of 3 servos a cycle, 10 bits a byte).
     ``{"error": ...}`` where the server cannot be started or misses its statuses."""
+    import os
     import re
     import subprocess
     import sys
-    import tempfile
-    from pathlib import Path
 
     from armctl.errors import ArmctlError
-    from armctl.hal.arm import nominal_for
-    from armctl.hal.calibration import save_calibration
 
     config = bench_config()
     cli = "import sys; from armctl.cli import main; sys.exit(main(sys.argv[1:]))"
@@ -377,17 +389,11 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
         if match is None:
             return {"error": (first + (server.stderr.read() if server.poll() is not None
                                        and server.stderr else ""))[-300:]}
-        with tempfile.TemporaryDirectory() as tmp:
-            calib = Path(tmp) / "nominal.yaml"
-            save_calibration(nominal_for(config), calib)
-            paced = replace(config, calibration=calib,
-                            bus=replace(config.bus, port=match[1], baudrate=baudrate,
-                                        latency_timer_ms=1.0, timeout_ms=20.0),
-                            control=replace(config.control, rate_hz=rate_hz))
-            try:
-                cycles, elapsed, overruns = _paced_run(paced, seconds)
-            except ArmctlError as exc:  # a pty server starved of CPU misses its statuses
-                return {"error": str(exc)}
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
+        try:
+            cycles, elapsed, overruns = _paced_on(config, match[1], baudrate, rate_hz, seconds)
+        except ArmctlError as exc:  # a pty server starved of CPU misses its statuses
+            return {"error": str(exc)}
     finally:
         server.send_signal(2)
         try:
@@ -399,11 +405,34 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
     limit = baudrate / (BITS_PER_BYTE * bytes_per_cycle)
     achieved = cycles / elapsed
     return {"rate_hz": rate_hz, "baud": baudrate, "cycles": cycles, "achieved_hz": achieved,
-            "bus_limit_hz": limit, "share_of_limit": achieved / limit, "overruns": overruns}
+            "bus_limit_hz": limit, "share_of_limit": achieved / limit, "overruns": overruns,
+            "load_avg": load}
 
 
-def _paced_run(config: Any, seconds: float) -> tuple[int, float, int]:
-    """Cycles run, wall seconds and overruns of a session on `config` sweeping a circle."""
+def _paced_on(config: Any, port: str, baudrate: int, rate_hz: float, seconds: float,
+              before_cycle: Callable[[Any], None] | None = None) -> tuple[int, float, int]:
+    """`_paced_run` of ``config`` on ``port`` at ``baudrate`` and ``rate_hz``, with the nominal
+    calibration and a 1 ms latency timer (what a tuned USB adapter has)."""
+    import tempfile
+    from pathlib import Path
+
+    from armctl.hal.arm import nominal_for
+    from armctl.hal.calibration import save_calibration
+
+    with tempfile.TemporaryDirectory() as tmp:
+        calib = Path(tmp) / "nominal.yaml"
+        save_calibration(nominal_for(config), calib)
+        paced = replace(config, calibration=calib,
+                        bus=replace(config.bus, port=port, baudrate=baudrate,
+                                    latency_timer_ms=1.0, timeout_ms=20.0),
+                        control=replace(config.control, rate_hz=rate_hz))
+        return _paced_run(paced, seconds, before_cycle)
+
+
+def _paced_run(config: Any, seconds: float,
+               before_cycle: Callable[[Any], None] | None = None) -> tuple[int, float, int]:
+    """Cycles run, wall seconds and overruns of a session on `config` sweeping a circle;
+    ``before_cycle(ctl)`` is called before each measured cycle."""
     from armctl.control.session import session
     from armctl.errors import SafetyStop
     from armctl.kinematics.targets import Target
@@ -421,6 +450,148 @@ def _paced_run(config: Any, seconds: float) -> tuple[int, float, int]:
                 with contextlib.suppress(SafetyStop):  # points inside a post are refused
                     ctl.set_targets([Target(config.arm.n - 1,
                                             (r * math.cos(a), r * math.sin(a)))])
+            if before_cycle is not None:
+                before_cycle(ctl)
             ctl.cycle()
             k += 1
         return k, time.monotonic() - start, ctl.stats().overruns - before
+
+
+def _traced_server(conn: Any, servos: list[tuple[int, str]], baudrate: int) -> None:
+    """A child process: the paced pty server of `sim serve --pace --return-delay-us 0` with its
+    timing hook on; sends the pty's path, serves until told to stop, then sends the trace."""
+    import threading
+
+    from armctl.sim.chain import SimChain
+    from armctl.sim.clock import WallClock
+    from armctl.sim.pty_server import PtyServer
+
+    chain = SimChain.from_servos(servos, clock=WallClock(), baudrate=baudrate)
+    for servo in chain.servos:
+        servo.set_value("Return Delay Time", 0)
+    server = PtyServer(chain, pace=True)
+    server.trace = []
+    conn.send(server.path)
+
+    def wait_for_stop() -> None:
+        conn.recv()
+        server.stop()
+
+    threading.Thread(target=wait_for_stop, daemon=True).start()
+    server.serve_forever(poll_s=0.01)
+    conn.send(server.trace)
+
+
+STAGES = ("server_hears", "line_busy", "wire", "server_late", "client_wakes", "host",
+          "after_write")
+
+
+def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
+                 baudrate: int = 1_000_000) -> dict[str, Any]:
+    """Where one cycle's time goes on the paced pty server (median µs per cycle), from the
+    server's timing hook and the client's port writes and reads on one monotonic clock:
+
+    - ``server_hears``: the sync read instruction written -> the server has read it;
+    - ``line_busy``: the server's wire still carrying the previous sync write (bus time);
+    - ``wire``: instruction and the three statuses at 10 bits a byte (bus time);
+    - ``server_late``: the last status due -> written (the server's wake-up);
+    - ``client_wakes``: the last status written -> the client has read it;
+    - ``host``: that read -> the sync write written (decode, IK, motion, guard, encode);
+    - ``after_write``: the sync write -> the next sync read instruction (log, rate keeping).
+
+    The stages of a cycle add up to its period; only ``line_busy`` and ``wire`` are the bus's.
+    """
+    import multiprocessing
+
+    from armctl.errors import ArmctlError
+
+    config = bench_config()
+    ctx = multiprocessing.get_context("spawn")
+    here, there = ctx.Pipe()
+    child = ctx.Process(target=_traced_server, daemon=True,
+                        args=(there, [(s.id, s.model.name) for s in config.servos], baudrate))
+    child.start()
+    writes: list[tuple[float, int]] = []
+    reads: list[tuple[float, int]] = []
+    marks: list[tuple[int, int]] = []
+    trace: list[tuple[str, float, float]] = []
+    try:
+        if not here.poll(60):
+            return {"error": "the paced server did not start"}
+        path = here.recv()
+
+        def mark(ctl: Any) -> None:
+            """Time-stamp the port's writes and reads (from the first measured cycle on)."""
+            port = ctl.joints.port
+            if not marks:
+                write, read = port.writePort, port.readPort
+
+                def timed_write(packet: Any) -> int:
+                    writes.append((time.perf_counter(), len(packet)))
+                    return write(packet)
+
+                def timed_read(length: int) -> bytes:
+                    data = read(length)
+                    if data:
+                        reads.append((time.perf_counter(), len(data)))
+                    return data
+
+                port.writePort, port.readPort = timed_write, timed_read
+            marks.append((len(writes), len(reads)))
+
+        try:
+            cycles, elapsed, _ = _paced_on(config, path, baudrate, rate_hz, seconds, mark)
+        except ArmctlError as exc:
+            return {"error": str(exc)}
+    finally:
+        here.send("stop")
+        if here.poll(30):
+            trace = here.recv()
+        child.join(10)
+        if child.is_alive():
+            child.kill()
+    out = _stages(writes, reads, marks, trace)
+    if "error" not in out:  # the rate over every cycle, the ones left out (retries) included
+        # (the last cycle has no next one to end it, so it is never matched)
+        out.update(achieved_hz=cycles / elapsed, left_out=cycles - 1 - out["cycles"])
+    return out
+
+
+def _stages(writes: list[tuple[float, int]], reads: list[tuple[float, int]],
+            marks: list[tuple[int, int]], trace: list[tuple[str, float, float]]
+            ) -> dict[str, Any]:
+    """Match the client's writes and reads of each cycle with the server's trace."""
+    import bisect
+    import os
+
+    ins = [(a, b) for kind, a, b in trace if kind == "in"]
+    outs = [(a, b) for kind, a, b in trace if kind == "out"]
+    in_at = [a for a, _ in ins]
+    out_written = [b for _, b in outs]
+    rows: dict[str, list[float]] = {k: [] for k in STAGES}
+    periods = []
+    for (w0, r0), (w1, r1) in zip(marks, marks[1:], strict=False):
+        if w1 - w0 != 2 or r1 == r0 or w1 >= len(writes):  # a retry or the last cycle
+            continue
+        w_read, w_write, w_next = writes[w0][0], writes[w0 + 1][0], writes[w1][0]
+        last_read = reads[r1 - 1][0]
+        i = bisect.bisect_left(in_at, w_read)
+        j = bisect.bisect_right(out_written, last_read) - 1
+        if i >= len(ins) or j < 0 or outs[j][1] < ins[i][0]:
+            continue
+        received, start = ins[i]
+        due, written = outs[j]
+        parts = (received - w_read, start - received, due - start, written - due,
+                 last_read - written, w_write - last_read, w_next - w_write)
+        for key, value in zip(STAGES, parts, strict=True):
+            rows[key].append(value * 1e6)
+        periods.append((w_next - w_read) * 1e6)
+    if not periods:
+        return {"error": "no cycle could be matched with the server's trace"}
+    out: dict[str, Any] = {"cycles": len(periods),
+                           "load_avg": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+                           "period_us_median": float(np.median(periods)),
+                           "period_us_mean": float(np.mean(periods))}
+    out.update({f"{k}_us_median": float(np.median(v)) for k, v in rows.items()})
+    out.update({f"{k}_us_mean": float(np.mean(v)) for k, v in rows.items()})
+    return out

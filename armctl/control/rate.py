@@ -6,12 +6,11 @@ the rate was kept (`LoopStats`), on the wall clock or the simulated one alike.
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
 
-from armctl.clock import Clock
+from armctl.clock import Clock, tight_timer_slack
 
 
 class LoopStats(NamedTuple):
@@ -27,8 +26,10 @@ class LoopStats(NamedTuple):
 
 class Pacer:
     """Deadlines ``period`` apart from `start`; `wait` sleeps until the next one. A cycle that
-    ran past its deadline is an overrun: the ticks it missed are skipped, not made up in a
-    burst of back-to-back cycles."""
+    ran past its deadline is an overrun: the next cycle starts at once and the deadlines restart
+    from it, so missed ticks are neither made up in a burst of back-to-back cycles nor waited
+    out (waiting for the next tick of the old grid would idle the bus for most of a period after
+    every slightly late cycle and halve the rate; ROS's ``Rate::sleep`` resets the same way)."""
 
     def __init__(self, clock: Clock, period: float) -> None:
         self.clock = clock
@@ -39,6 +40,11 @@ class Pacer:
         self._work: list[float] = []
 
     def start(self) -> None:
+        """Restart the deadlines from now. On the wall clock the calling thread's sleeps are
+        also made to end within 1 µs of the deadline (`tight_timer_slack`), not up to 50 µs
+        late: at 1 kHz the default slack alone is 5 % of a period."""
+        if not self.clock.simulated:
+            tight_timer_slack()
         self._t0 = self.clock.now()
         self._deadline = self._t0
 
@@ -49,8 +55,8 @@ class Pacer:
         now = self.clock.now()
         if now > self._deadline:
             self.overruns += 1
-            missed = math.floor((now - self._deadline) / self.period) + 1
-            self._deadline += missed * self.period
+            self._deadline = now
+            return
         self.clock.sleep(self._deadline - now)
 
     def stats(self) -> LoopStats:

@@ -26,6 +26,7 @@ import threading
 import time
 import tty
 
+from armctl.clock import tight_timer_slack
 from armctl.sim.chain import SimChain
 from armctl.sim.clock import SimClock
 
@@ -41,17 +42,16 @@ _TERMIOS_BAUD = {
 _TCGETS2 = 0x802C542A
 _TERMIOS2_SIZE = 44
 _OSPEED_OFFSET = 40
-_SPIN_S = 0.0002  # sleep until this close to a paced deadline, then spin (longer spins
-# starve a busy-polling client on a shared 2-core machine)
 
 
 def _sleep_until(deadline: float) -> None:
-    """Wait until ``time.perf_counter()`` reaches ``deadline`` (sleep, then a short spin)."""
+    """Sleep until ``time.perf_counter()`` reaches ``deadline``, without spinning: a spinning
+    server takes one of the few cores the client needs to answer, wake up and compute (on Linux
+    both clocks are CLOCK_MONOTONIC and Python sleeps with clock_nanosleep, so with the tight
+    timer slack the wake-up is the scheduler's latency, not a spin's burnt core)."""
     remaining = deadline - time.perf_counter()
-    if remaining > _SPIN_S:
-        time.sleep(remaining - _SPIN_S)
-    while time.perf_counter() < deadline:  # no sleep(0): a yield can cost a whole time slice
-        pass
+    if remaining > 0:
+        time.sleep(remaining)
 
 
 class PtyServer:
@@ -77,6 +77,10 @@ class PtyServer:
         self._serving = False
         self._line_free_at = 0.0  # paced: when the last byte put on the "wire" has arrived
         self.packets_out = 0
+        # A timing hook (`armctl bench control`): set to a list and each packet read appends
+        # ("in", read at, wire start) and each status ("out", due at, written at), perf_counter
+        # seconds (CLOCK_MONOTONIC on Linux, so comparable with a client's in another process).
+        self.trace: list[tuple[str, float, float]] | None = None
 
     def stop(self) -> None:
         self._stop.set()
@@ -84,6 +88,8 @@ class PtyServer:
     def serve_forever(self, poll_s: float = 0.05) -> None:
         """Answer instruction packets until `stop` (from a signal handler or another thread)."""
         self._serving = True
+        if self.pace:
+            tight_timer_slack()
         try:
             while not self._stop.is_set():
                 ready, _, _ = select.select([self._master], [], [], poll_s)
@@ -109,8 +115,12 @@ class PtyServer:
             replies = self.chain.handle(data, baudrate=baudrate)
         # The instruction's last byte is in; it could not start before the line was free (a
         # sync write followed at once by a sync read queues behind it, as on a wire).
-        t = max(received, self._line_free_at) + len(data) * byte_s
+        start = max(received, self._line_free_at)
+        t = start + len(data) * byte_s
         self._line_free_at = t
+        trace = self.trace
+        if trace is not None:
+            trace.append(("in", received, start))
         for reply in replies:
             t += reply.delay_s + len(reply.data) * byte_s
             self._line_free_at = t
@@ -122,6 +132,8 @@ class PtyServer:
                 os.write(self._master, reply.data)
             except BlockingIOError:
                 continue  # the client's input queue is full: the status is lost
+            if trace is not None:
+                trace.append(("out", t, time.perf_counter()))
             self.packets_out += 1
 
     def client_baudrate(self) -> int | None:
