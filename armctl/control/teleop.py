@@ -215,8 +215,9 @@ class Teleop:
         return cyc
 
 
-def _fmt_status(s: ServoStatus) -> str:
-    """One servo's health line (the HAL's `ServoStatus`)."""
+def servo_line(s: ServoStatus) -> str:
+    """One servo's health line (the HAL's `ServoStatus`), as teleop's screen and the browser UI
+    show it."""
     err = ",".join(s.hardware_errors) if s.hardware_errors else "ok"
     if s.load_percent is not None:
         effort = f"load {s.load_percent:+4.0f}%"
@@ -263,7 +264,7 @@ def render(t: Teleop, width: int = 80, height: int = 24) -> list[str]:
         f"step {s.step * 1000:g} mm  ik {c.settings.method}  avoid {c.settings.avoidance}",
         f"torque {'on' if s.torque else 'OFF'}  {'HOLD' if s.held else 'moving'}",
     ]
-    info += [_fmt_status(sv) for sv in t.servos]
+    info += [servo_line(sv) for sv in t.servos]
     art_w = max(10, width - side - 1)
     art_h = max(6, height - 3) if side else max(4, height - 3 - len(info))
     art = draw(t.arm, q, c.obstacles, s.target, art_w, art_h)

@@ -21,7 +21,7 @@ import numpy as np
 
 from armctl.config import ArmConfig
 from armctl.control.loop import Controller, Cycle, with_method
-from armctl.control.teleop import Teleop, _fmt_status, clamp_to_workspace
+from armctl.control.teleop import Teleop, clamp_to_workspace, servo_line
 from armctl.errors import SafetyStop
 from armctl.kinematics.fk import forward
 from armctl.kinematics.targets import Target
@@ -195,7 +195,7 @@ class LiveArm:
             "held": t.state.held,
             "torque": t.state.torque,
             "message": t.state.message,
-            "servos": [_fmt_status(s) for s in t.servos],
+            "servos": [servo_line(s) for s in t.servos],
             "servo_errors": any(bool(s.hardware_errors) for s in t.servos),
         }
         if with_stats:
