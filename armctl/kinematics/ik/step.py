@@ -42,6 +42,13 @@ HOLD_RANK = 1e-12
 # blow that noise up into a full step
 NULL_NOISE = 1e-12
 
+# The iteration's functions allocate nothing (the scratch `ws` is the caller's), so they are
+# compiled without numba's reference counting: every array view and argument of a function with
+# several exits otherwise costs an atomic incref/decref pair per call, ~70 % of an iteration on
+# a 3-link arm (0.6 of 0.85 µs, measured). Their callers (run, the kernels, Python) keep the
+# arrays alive for the whole call.
+NO_REFCOUNT = {"_nrt": False}
+
 METHODS: dict[str, int] = {"dls": 0, "transpose": 1}
 STATUS_NAMES: tuple[str, ...] = ("reached", "unreachable", "stalled")
 
@@ -284,7 +291,7 @@ def _method(method, jac, free, e, lam, alpha, a, y, dq):
         dq[j] *= step
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def _sym_eig(g, u, m):
     """Cyclic Jacobi rotations (Golub & Van Loan, sec. 8.5): the leading m×m block of the
     symmetric g ends diagonal (its eigenvalues), u holds the eigenvectors in its columns."""
@@ -327,7 +334,7 @@ def _sym_eig(g, u, m):
                     u[k, q] = s * up + c * uq
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def _priority(method, jac, free, ec, lam, alpha, a, y, dq, order, mh, pw):
     """The task-priority step, held rows primary (`methods.priority_step` is the oracle):
     Δθ = J_h⁺e_h + N·M(J_s N, e_s − J_s J_h⁺e_h), N = I − J_h⁺J_h, J_h⁺ = J_hᵀ(J_h J_hᵀ)⁺,
@@ -422,7 +429,7 @@ def _priority(method, jac, free, ec, lam, alpha, a, y, dq, order, mh, pw):
         dq[j] = dqh[j] + s
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def begin(parents, lengths, lower, upper, tgt, prm, q0, q, st, ws):
     """Start a solve: q = q0 clipped to the limits, its pose and error in ws, the held rows
     ordered first; st gets λ and the costs. Returns the number of held rows."""
@@ -454,7 +461,7 @@ def begin(parents, lengths, lower, upper, tgt, prm, q0, q, st, ws):
     return held
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def propose(parents, lengths, lower, upper, tgt, prm, q, st, ws, mh, floor):
     """One iteration's proposal from q, whose pose and error are in ws: the Jacobian and the
     clamped error at q (jac, ec), then the largest descending step of the method (steps 1–3 of
@@ -545,7 +552,7 @@ def propose(parents, lengths, lower, upper, tgt, prm, q, st, ws, mh, floor):
     return False
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def settle(parents, lengths, tgt, prm, q, st, ws):
     """The pose and error of ws (and st's costs) recomputed at q: after a rejected proposal,
     or after a step filter moved the arm elsewhere."""
@@ -568,7 +575,7 @@ def damping_floor(prm, worst):
     return max(MIN_DAMPING, prm[P_DAMPING] * min(1.0, worst / prm[P_MAXERR]))
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def _record(path, row, q):
     """path[row] = q, element by element (a slice assignment's shape check costs numba a
     second of compiling its error message)."""
