@@ -20,6 +20,11 @@ import numpy as np
 from armctl.kinematics.jit import njit
 
 TWO_PI = 2.0 * math.pi
+# Functions that allocate nothing are compiled without numba's reference counting: an array
+# argument of a function with loops or several exits otherwise costs an atomic incref/decref
+# pair per call, which in the IK iteration (`ik.step`) was most of its time (0.6 of 0.85 µs an
+# iteration on a 3-link arm, measured). Their callers keep the arrays alive for the call.
+NO_REFCOUNT = {"_nrt": False}
 
 
 @njit
@@ -28,7 +33,7 @@ def wrap(a: float) -> float:
     return (a + math.pi) % TWO_PI - math.pi
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def forward(parents, lengths, bx, by, q, starts, tips, angles):
     """One pass, parents first: θ_i = θ_parent + q_i, start_i = tip_parent (the base for a
     root), tip_i = start_i + L_i·(cos θ_i, sin θ_i)."""
@@ -60,7 +65,7 @@ def pose(parents, lengths, base, q):
     return starts, tips
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def point_rows(parents, starts, link, px, py, jac, r):
     """Rows r, r+1 of jac: ∂p/∂θ_j = ẑ × (p − p_j) for a point p on `link` and every joint j
     on its chain (Buss 2004, eq. 2, planar case), zero for the other joints."""
@@ -74,7 +79,7 @@ def point_rows(parents, starts, link, px, py, jac, r):
         j = parents[j]
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def angle_row(parents, link, jac, r):
     """Row r of jac: ∂θ_link/∂q_j, 1 for every joint on the link's chain, else 0."""
     for j in range(jac.shape[1]):
@@ -105,14 +110,14 @@ def chain_length(parents, lengths, link):
     return total
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def root_of(parents, link):
     while parents[link] >= 0:
         link = parents[link]
     return link
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def cholesky_solve(a, b, m):
     """Solve a x = b in place (x in b) for the leading m×m block of a symmetric positive
     definite a (JJᵀ + λ²I), by Cholesky; a's lower triangle is overwritten. numba's np.linalg
@@ -142,7 +147,7 @@ def cholesky_solve(a, b, m):
 # capsules (clearance): a link is the segment start -> tip swept by a disc of its radius
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def closest_on_segment(ax, ay, bx, by, px, py):
     """The point of segment a-b closest to p."""
     dx = bx - ax
@@ -154,7 +159,7 @@ def closest_on_segment(ax, ay, bx, by, px, py):
     return ax + t * dx, ay + t * dy
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def segment_segment(a0x, a0y, a1x, a1y, b0x, b0y, b1x, b1y):
     """Closest points (on a, on b) of two segments in the plane and their distance: 0 where
     they cross, else the minimum is at an endpoint of one of them."""
@@ -193,7 +198,7 @@ def segment_segment(a0x, a0y, a1x, a1y, b0x, b0y, b1x, b1y):
 CIRCLE, HALF_PLANE, SEGMENT = 0, 1, 2
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def pair_gap(k, starts, tips, radii, kinds, shapes, pair_link, pair_other, pair_obstacle,
              pair_end):
     """Pair k of a packed scene (`clearance.Geometry`): (gap, closest point on the link, unit
@@ -242,7 +247,7 @@ def pair_gap(k, starts, tips, radii, kinds, shapes, pair_link, pair_other, pair_
     return gap, pax, pay, nx, ny
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def gradient_row(row, parents, link, starts, px, py, nx, ny, sign):
     """Add sign · ∂d/∂q to row for a gap d whose closest point p on `link` moves along the
     normal n: ∂d/∂q_j = n · (ẑ × (p − p_j)) for every joint j on the link's chain
@@ -253,7 +258,7 @@ def gradient_row(row, parents, link, starts, px, py, nx, ny, sign):
         j = parents[j]
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def pair_gradient(k, gap, px, py, nx, ny, parents, starts, radii, pair_link, pair_other, row):
     """row = ∂(gap of pair k)/∂q; for a self pair the other link's closest point p − d·n
     moves the gap the other way."""
@@ -266,7 +271,7 @@ def pair_gradient(k, gap, px, py, nx, ny, parents, starts, radii, pair_link, pai
         gradient_row(row, parents, j, starts, px - d * nx, py - d * ny, nx, ny, -1.0)
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def self_gap_bound(k, starts, tips, radii, pair_link, pair_other):
     """A lower bound on the gap of self pair k from the links' midpoints (every point of a link
     is within half its length of its midpoint): a few flops, where `pair_gap` is ~40."""

@@ -22,7 +22,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import replace
 from functools import lru_cache
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -50,6 +50,7 @@ from armctl.kinematics.free import (
     swung_start,
 )
 from armctl.kinematics.ik.loop import IKRun, ik_step, iterate
+from armctl.kinematics.ik.step import STATUS_NAMES
 from armctl.kinematics.jit import search_clock
 from armctl.kinematics.model import Arm
 from armctl.kinematics.obstacles import Circle, HalfPlane, Obstacle
@@ -85,6 +86,10 @@ def solve(problem: Problem, path: bool = False, time_limit: float | None = None)
     expires stops and the result has `cut_short` set.
     """
     t0 = time.perf_counter()
+    if not problem.obstacles and not path:
+        done = _lone_tip(problem, t0)
+        if done is not None:
+            return done
     budget = Budget(problem.solver.plan_nodes,
                     None if time_limit is None else search_clock() + time_limit)
     if problem.obstacles:
@@ -94,6 +99,41 @@ def solve(problem: Problem, path: bool = False, time_limit: float | None = None)
     result = _judged(problem, result)
     return result._replace(time_ms=(time.perf_counter() - t0) * 1e3, cut_short=budget.cut_short,
                            name=problem.name)
+
+
+_last_tip: tuple[Arm | None, SolverSettings | None, Any] = (None, None, None)  # kernel.TipPlan
+
+
+def _lone_tip(problem: Problem, t0: float) -> Result | None:
+    """The commonest problem, one position target for a tip and no obstacles, in one compiled
+    call (`kernel._solve_tip`, the same `_solve_one` as every other obstacle-free solve, so the
+    same answer bit for bit), with only its target and start packed per call: the arm's and
+    settings' arrays come from the last (arm, settings) pair by identity, else `tip_plan`'s
+    cache by value. None when the problem is not of that kind (the general path solves it)."""
+    global _last_tip
+    targets = problem.targets
+    if len(targets) != 1:
+        return None
+    t = targets[0]
+    if t.position is None or t.orientation is not None or t.hold:
+        return None
+    arm, settings = problem.arm, problem.solver
+    last = _last_tip
+    if last[0] is arm and last[1] is settings:
+        tip = last[2]
+    else:
+        tip = kernel().tip_plan(arm, settings)
+        _last_tip = (arm, settings, tip)
+    if tip is None:
+        return None
+    q = np.empty(arm.n)
+    x, y = t.position
+    code, worst, k = tip.solve(tip.parents, tip.plan, np.array(problem.start, dtype=float), q,
+                               t.link, x, y)
+    if code == 1 and worst > distance_bound(arm, t) + settings.tolerance:
+        return None  # at rest short of what geometry forces: the restarts (`_restarted`)
+    return Result(STATUS_NAMES[code], q, worst, k, None, (time.perf_counter() - t0) * 1e3,
+                  None, problem.name)
 
 
 def _judged(problem: Problem, r: Result) -> Result:
@@ -156,7 +196,7 @@ def _without_obstacles(problem: Problem, path: bool) -> Result:
     if fast is not None and not path:  # the hot path: one compiled call, nothing else
         solve_one, geo, packed, params, no_path, ws_size, names = fast
         q = np.empty(problem.arm.n)
-        code, worst, k, _ = solve_one(geo, packed, params, q0, no_path, q, np.empty(ws_size))
+        code, worst, k, _ = solve_one(*geo, packed, params, q0, no_path, q, np.empty(ws_size))
         run = IKRun(names[code], q, worst, k, None)
         if code == 1 and worst > prep.floor:  # at rest, not forced: restart
             run = _restarted(problem, prep, run, False)

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
@@ -25,9 +27,9 @@ from armctl.kinematics.numeric import chain_length, forward, root_of, wrap
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import Target
 
-__all__ = ["KERNEL_METHODS", "STATUS_NAMES", "arm_geometry", "cached_params", "kernel_params",
-           "kernel_solve", "kernel_solve_many", "no_path", "pack_targets", "solve_one_compiled",
-           "supports", "task_rows", "workspace_size"]
+__all__ = ["KERNEL_METHODS", "STATUS_NAMES", "TipPlan", "arm_geometry", "cached_params",
+           "kernel_params", "kernel_solve", "kernel_solve_many", "no_path", "pack_targets",
+           "solve_one_compiled", "supports", "task_rows", "tip_plan", "workspace_size"]
 
 KERNEL_METHODS = step.METHODS
 
@@ -66,11 +68,12 @@ def workspace_size(n: int, m: int) -> int:
 
 
 @njit(nogil=True)
-def _solve_one(geo, tgt, prm, q0, path, q, ws):
+def _solve_one(parents, lengths, lower, upper, tgt, prm, q0, path, q, ws):
     """`step.run`, then the swung retry of `solve.solve_free`: a lone position target left (at
     rest or stalled) farther than the arm's stretched length forces is tried again with the
-    target's root joint turned toward it. Returns (status, worst, iterations, path rows)."""
-    parents, lengths, lower, upper = geo
+    target's root joint turned toward it. Returns (status, worst, iterations, path rows).
+    The arm comes as its four arrays, not as an `ArmArrays` tuple: numba's dispatcher types a
+    tuple argument in Python (~2 µs a call), an array in C."""
     status, worst, k = run(parents, lengths, lower, upper, tgt, prm, q0, path, 0, q, ws)
     if status == 0 or tgt.shape[0] != 1 or tgt[0, step.T_HAS_ORI] != 0.0:
         return status, worst, k, k + 1
@@ -122,11 +125,62 @@ def solve_one_compiled() -> Callable[..., tuple[int, float, int, int]]:
     global _warm
     if not _warm:
         arm = Arm.serial([1.0])
-        _solve_one(arm_geometry(arm), np.array([[0.0, 0.5, 0.5, 0.0, 0.0, 0.0]]),
+        _solve_one(*arm_geometry(arm), np.array([[0.0, 0.5, 0.5, 0.0, 0.0, 0.0]]),
                    cached_params(arm, SolverSettings()), np.zeros(1), no_path(1), np.empty(1),
                    np.empty(workspace_size(1, 2)))
         _warm = True
     return _solve_one
+
+
+@njit(nogil=True)
+def _solve_tip(parents, plan, q0, q, link, x, y):
+    """`_solve_one` for one position target, the tip of `link` at (x, y), without a path: the
+    packing a caller would do in Python (the target row, the scratch) done here, and the
+    parameters and the arm's float arrays read from one array (`tip_plan`), so that numba's
+    dispatch types four arrays and three numbers. Returns (status, worst, iterations)."""
+    n = q0.shape[0]
+    prm = plan[:step.N_PARAMS]
+    lengths = plan[step.N_PARAMS:step.N_PARAMS + n]
+    lower = plan[step.N_PARAMS + n:step.N_PARAMS + 2 * n]
+    upper = plan[step.N_PARAMS + 2 * n:step.N_PARAMS + 3 * n]
+    tgt = np.zeros((1, step.T_COLS))
+    tgt[0, step.T_LINK] = link
+    tgt[0, step.T_X] = x
+    tgt[0, step.T_Y] = y
+    ws = np.empty(step.work_size_jit(n, 2))
+    status, worst, k, _ = _solve_one(parents, lengths, lower, upper, tgt, prm, q0,
+                                     np.empty((0, n)), q, ws)
+    return status, worst, k
+
+
+class TipPlan(NamedTuple):
+    """What `_solve_tip` reads for one arm and settings: the compiled solve, the arm's parents
+    and `plan` = [`step.pack_params` | lengths | lower | upper]."""
+
+    solve: Callable[..., tuple[int, float, int]]
+    parents: np.ndarray
+    plan: np.ndarray
+
+
+_tip_warm = False
+
+
+@lru_cache(maxsize=64)
+def tip_plan(arm: Arm, settings: SolverSettings) -> TipPlan | None:
+    """The `TipPlan` of (arm, settings), built once per pair; None when the kernel has not the
+    method. The first one loads the kernel (from numba's cache, or compiles it) by a tiny solve,
+    so that no timed solve measures loading."""
+    global _tip_warm
+    if not supports(settings):
+        return None
+    if not _tip_warm:
+        one = Arm.serial([1.0])
+        _solve_tip(one.parents, np.concatenate([step.pack_params(one.base, SolverSettings()),
+                                                one.lengths, one.lower, one.upper]),
+                   np.zeros(1), np.empty(1), 0, 0.5, 0.5)
+        _tip_warm = True
+    return TipPlan(_solve_tip, arm.parents, np.concatenate(
+        [step.pack_params(arm.base, settings), arm.lengths, arm.lower, arm.upper]))
 
 
 def kernel_solve(arm: Arm, q0: np.ndarray, targets: tuple[Target, ...],
@@ -140,7 +194,7 @@ def kernel_solve(arm: Arm, q0: np.ndarray, targets: tuple[Target, ...],
     tgt = pack_targets(targets) if packed is None else packed
     ws = np.empty(workspace_size(n, task_rows(targets)))
     code, worst, k, rows = solve_one_compiled()(
-        arm_geometry(arm), tgt, cached_params(arm, settings) if params is None else params,
+        *arm_geometry(arm), tgt, cached_params(arm, settings) if params is None else params,
         np.ascontiguousarray(q0, dtype=float), path, q, ws)
     return IKRun(STATUS_NAMES[code], q, worst, k, path[:rows].copy() if record_path else None)
 
@@ -149,6 +203,7 @@ def kernel_solve(arm: Arm, q0: np.ndarray, targets: tuple[Target, ...],
 def _solve_rows(geo, tgt_xy, link, prm, q0, q_out, status, error, iterations, lo, hi):
     """Rows [lo, hi): one position target for the tip of `link` each, `_solve_one` from q0[i];
     scratch allocated once per call, each row writes only its own outputs."""
+    parents, lengths, lower, upper = geo
     n = q0.shape[1]
     no_rec = np.empty((0, n))
     ws = np.empty(step.work_size_jit(n, 2))
@@ -157,7 +212,8 @@ def _solve_rows(geo, tgt_xy, link, prm, q0, q_out, status, error, iterations, lo
     for i in range(lo, hi):
         tgt[0, step.T_X] = tgt_xy[i, 0]
         tgt[0, step.T_Y] = tgt_xy[i, 1]
-        s, w, k, _ = _solve_one(geo, tgt, prm, q0[i], no_rec, q_out[i], ws)
+        s, w, k, _ = _solve_one(parents, lengths, lower, upper, tgt, prm, q0[i], no_rec,
+                                q_out[i], ws)
         status[i] = s
         error[i] = w
         iterations[i] = k

@@ -28,7 +28,14 @@ import numpy as np
 
 from armctl.kinematics.jit import njit
 from armctl.kinematics.model import Arm
-from armctl.kinematics.numeric import angle_row, cholesky_solve, forward, point_rows, wrap
+from armctl.kinematics.numeric import (
+    NO_REFCOUNT,
+    angle_row,
+    cholesky_solve,
+    forward,
+    point_rows,
+    wrap,
+)
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import Target
 
@@ -41,13 +48,6 @@ HOLD_RANK = 1e-12
 # the holds leave the secondary no freedom, J_s N must be exactly zero, or transpose's α would
 # blow that noise up into a full step
 NULL_NOISE = 1e-12
-
-# The iteration's functions allocate nothing (the scratch `ws` is the caller's), so they are
-# compiled without numba's reference counting: every array view and argument of a function with
-# several exits otherwise costs an atomic incref/decref pair per call, ~70 % of an iteration on
-# a 3-link arm (0.6 of 0.85 µs, measured). Their callers (run, the kernels, Python) keep the
-# arrays alive for the whole call.
-NO_REFCOUNT = {"_nrt": False}
 
 METHODS: dict[str, int] = {"dls": 0, "transpose": 1}
 STATUS_NAMES: tuple[str, ...] = ("reached", "unreachable", "stalled")
@@ -567,7 +567,7 @@ def settle(parents, lengths, tgt, prm, q, st, ws):
     st[S_COST_H] = cost_h
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def damping_floor(prm, worst):
     """The smallest λ at this error: the configured λ while the worst target is D_max or
     farther, shrinking in proportion as it nears (the last iterations converge like
@@ -588,8 +588,15 @@ def run(parents, lengths, lower, upper, tgt, prm, q0, path, row0, q, ws):
     """The loop, without a step filter: `propose` and move until reached, at rest or out of
     iterations. q (out) ends at the last iterate; path (if it has rows) gets every iterate
     from row `row0` on. Returns (status code, worst error, iterations)."""
+    return _loop(parents, lengths, lower, upper, tgt, prm, q0, path, row0, q, ws,
+                 np.empty(N_STATE))
+
+
+@njit(**NO_REFCOUNT)
+def _loop(parents, lengths, lower, upper, tgt, prm, q0, path, row0, q, ws, st):
+    """`run`'s loop, st its state (`begin`): apart, so that the loop allocates nothing and is
+    compiled without reference counting."""
     n = q0.shape[0]
-    st = np.empty(N_STATE)
     mh = begin(parents, lengths, lower, upper, tgt, prm, q0, q, st, ws)
     q_try = views(ws, n, task_rows(tgt))[10]
     tol = prm[P_TOL]
