@@ -90,23 +90,20 @@ def angle_row(parents, link, jac, r):
         j = parents[j]
 
 
-@njit
-def chain_length(parents, lengths, link):
+@njit(**NO_REFCOUNT)
+def chain_length(parents, lengths, link, scratch):
     """The link's chain fully stretched: its own and its ancestors' lengths summed root first,
-    in the order (so to the last bit) of `model.Arm.link_reach`."""
+    in the order (so to the last bit) of `model.Arm.link_reach`; scratch (n floats) holds the
+    chain's lengths meanwhile, so nothing is allocated."""
     depth = 0
     j = link
     while j >= 0:
+        scratch[depth] = lengths[j]
         depth += 1
         j = parents[j]
-    chain = np.empty(depth, dtype=np.int64)
-    j = link
-    for d in range(depth - 1, -1, -1):
-        chain[d] = j
-        j = parents[j]
     total = 0.0
-    for d in range(depth):
-        total += lengths[chain[d]]
+    for d in range(depth - 1, -1, -1):
+        total += scratch[d]
     return total
 
 

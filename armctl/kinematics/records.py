@@ -7,7 +7,7 @@ Plain data, no solving: `armctl.kinematics.solve` turns one into the other, `arm
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -19,6 +19,9 @@ from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import Target
 
 STATUSES: tuple[str, ...] = ("reached", "unreachable", "blocked", "stalled", "infeasible")
+DEFAULT_SOLVER = SolverSettings()
+"""The settings of a Problem that gives none: one frozen instance that every such Problem
+shares, so a solve can recognise the settings it has packed already by identity."""
 
 
 @dataclass(frozen=True)
@@ -28,7 +31,7 @@ class Problem:
     arm: Arm
     start: tuple[float, ...]
     targets: tuple[Target, ...]
-    solver: SolverSettings = field(default_factory=SolverSettings)
+    solver: SolverSettings = DEFAULT_SOLVER
     obstacles: tuple[Obstacle, ...] = ()
     name: str = ""
 

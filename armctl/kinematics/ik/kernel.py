@@ -23,7 +23,7 @@ from armctl.kinematics.ik.step import STATUS_NAMES, ArmArrays, pack_targets, run
 from armctl.kinematics.ik.threads import run_rows
 from armctl.kinematics.jit import njit
 from armctl.kinematics.model import Arm
-from armctl.kinematics.numeric import chain_length, forward, root_of, wrap
+from armctl.kinematics.numeric import NO_REFCOUNT, chain_length, forward, root_of, wrap
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import Target
 
@@ -67,13 +67,14 @@ def workspace_size(n: int, m: int) -> int:
     return step.work_size(n, m)
 
 
-@njit(nogil=True)
+@njit(nogil=True, **NO_REFCOUNT)
 def _solve_one(parents, lengths, lower, upper, tgt, prm, q0, path, q, ws):
     """`step.run`, then the swung retry of `solve.solve_free`: a lone position target left (at
     rest or stalled) farther than the arm's stretched length forces is tried again with the
     target's root joint turned toward it. Returns (status, worst, iterations, path rows).
     The arm comes as its four arrays, not as an `ArmArrays` tuple: numba's dispatcher types a
-    tuple argument in Python (~2 µs a call), an array in C."""
+    tuple argument in Python (~2 µs a call), an array in C. The retry's arrays are rows of ws
+    (`step.R_SEED`…), so nothing is allocated."""
     status, worst, k = run(parents, lengths, lower, upper, tgt, prm, q0, path, 0, q, ws)
     if status == 0 or tgt.shape[0] != 1 or tgt[0, step.T_HAS_ORI] != 0.0:
         return status, worst, k, k + 1
@@ -83,12 +84,11 @@ def _solve_one(parents, lengths, lower, upper, tgt, prm, q0, path, q, ws):
     by = prm[step.P_BASEY]
     gx = tgt[0, step.T_X] - bx
     gy = tgt[0, step.T_Y] - by
-    bound = max(0.0, math.hypot(gx, gy) - chain_length(parents, lengths, link))
+    bound = max(0.0, math.hypot(gx, gy) - chain_length(parents, lengths, link,
+                                                       ws[step.R_RETRY, :n]))
     if worst <= bound + prm[step.P_TOL]:
         return status, worst, k, k + 1
-    starts = np.empty((n, 2))
-    tips = np.empty((n, 2))
-    angles = np.empty(n)
+    starts, tips, angles = step.views(ws, n, 2)[:3]  # the run's pose is no longer needed
     forward(parents, lengths, bx, by, q0, starts, tips, angles)
     tx = tips[link, 0] - bx
     ty = tips[link, 1] - by
@@ -96,12 +96,17 @@ def _solve_one(parents, lengths, lower, upper, tgt, prm, q0, path, q, ws):
         return status, worst, k, k + 1
     turn = wrap(math.atan2(gy, gx) - math.atan2(ty, tx))
     root = root_of(parents, link)
-    seed = q0.copy()
+    seed = ws[step.R_SEED, :n]
+    for j in range(n):
+        seed[j] = q0[j]
     seed[root] = min(max(q0[root] + turn, lower[root]), upper[root])
     if abs(seed[root] - q0[root]) < 1e-9:
         return status, worst, k, k + 1
-    q_retry = np.empty(n)
-    keep = path[0, :].copy() if path.shape[0] > 0 else q_retry
+    q_retry = ws[step.R_RETRY, :n]
+    keep = ws[step.R_KEEP, :n]
+    if path.shape[0] > 0:
+        for j in range(n):
+            keep[j] = path[0, j]
     s2, w2, k2 = run(parents, lengths, lower, upper, tgt, prm, seed, path, 1, q_retry, ws)
     if w2 >= worst:
         if path.shape[0] > 0:  # the first run's path was overwritten: run it again

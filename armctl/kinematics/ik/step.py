@@ -129,17 +129,20 @@ def task_rows(tgt):
 
 def work_size(n: int, m: int) -> tuple[int, int]:
     """The shape of the scratch for n joints and m task rows (`views` lays it out): 10m + 24
-    rows of max(n, m) floats, O(n·m)."""
-    return 10 * m + 24, max(n, m, 1)
+    rows of max(n, m, N_STATE) floats, O(n·m)."""
+    return 10 * m + 24, max(n, m, N_STATE)
 
 
 work_size_jit = njit(work_size)
 
 
 # rows of the scratch (`views`): starts and tips are 2×n blocks, the rest one row each, then
-# the Jacobian (m rows), JJᵀ + λ²I (m rows) and `_priority`'s 8m + 5 rows
+# the Jacobian (m rows), JJᵀ + λ²I (m rows) and `_priority`'s 8m + 5 rows. R_STATE holds `run`'s
+# state and R_SEED, R_RETRY, R_KEEP the swung retry's start, iterate and first path row
+# (`kernel._solve_one`), so that neither allocates.
 (R_STARTS, R_TIPS, R_ANGLES, R_DQ, R_QTRY, R_FREE, R_TAKEN, R_E, R_EC, R_E0, R_Y,
- R_ORDER) = (0, 2, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13)
+ R_ORDER, R_STATE, R_SEED, R_RETRY, R_KEEP) = (0, 2, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15,
+                                               16, 17)
 R_JAC = 19
 
 
@@ -583,20 +586,14 @@ def _record(path, row, q):
         path[row, j] = q[j]
 
 
-@njit
+@njit(**NO_REFCOUNT)
 def run(parents, lengths, lower, upper, tgt, prm, q0, path, row0, q, ws):
     """The loop, without a step filter: `propose` and move until reached, at rest or out of
     iterations. q (out) ends at the last iterate; path (if it has rows) gets every iterate
-    from row `row0` on. Returns (status code, worst error, iterations)."""
-    return _loop(parents, lengths, lower, upper, tgt, prm, q0, path, row0, q, ws,
-                 np.empty(N_STATE))
-
-
-@njit(**NO_REFCOUNT)
-def _loop(parents, lengths, lower, upper, tgt, prm, q0, path, row0, q, ws, st):
-    """`run`'s loop, st its state (`begin`): apart, so that the loop allocates nothing and is
-    compiled without reference counting."""
+    from row `row0` on. Returns (status code, worst error, iterations). Its state (`begin`)
+    is a row of ws: the loop allocates nothing."""
     n = q0.shape[0]
+    st = ws[R_STATE, :N_STATE]
     mh = begin(parents, lengths, lower, upper, tgt, prm, q0, q, st, ws)
     q_try = views(ws, n, task_rows(tgt))[10]
     tol = prm[P_TOL]
