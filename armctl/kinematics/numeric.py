@@ -277,3 +277,81 @@ def self_gap_bound(k, starts, tips, radii, pair_link, pair_other):
     hi = 0.5 * math.sqrt((tips[i, 0] - starts[i, 0]) ** 2 + (tips[i, 1] - starts[i, 1]) ** 2)
     hj = 0.5 * math.sqrt((tips[j, 0] - starts[j, 0]) ** 2 + (tips[j, 1] - starts[j, 1]) ** 2)
     return math.sqrt(dx * dx + dy * dy) - hi - hj - radii[i] - radii[j]
+
+
+# ---------------------------------------------------------------------------------------------
+# the SVD of a task Jacobian (pinv and sdls): m rows, m small, n up to thousands of columns
+
+JACOBI_TOL = 1e-15  # rows count as orthogonal when |w_p·w_q| <= this · ‖w_p‖‖w_q‖ (~5 ε)
+JACOBI_SWEEPS = 40  # one-sided Jacobi converges quadratically: m <= 6 rows settle in < 10
+
+
+@njit
+def row_svd(w, u, s):
+    """The SVD A = U Σ Vᵀ of the m×n matrix held in w (m small), in place, by one-sided Jacobi
+    (Hestenes 1958; Golub & Van Loan, Matrix Computations, 4th ed., sec. 8.6.4).
+
+    Plane rotations of pairs of w's rows make them mutually orthogonal; on return
+    A = u · w, row i of w is σ_i v_iᵀ (v_i the right singular vector), column i of u (m×m,
+    orthogonal) the left one, s[i] = σ_i = ‖w_i‖, in descending order as numpy.linalg.svd
+    gives them (m > n leaves m − n rows at rounding level). Why not the eigenvectors of AAᵀ
+    (what `ik.step._sym_eig` does for the holds): forming AAᵀ squares the singular values, so
+    a σ ratio of 1e-8 sits at the 1e-16 rounding of AAᵀ and is lost; here each rotation
+    works on the rows themselves, so every σ is accurate to ~ε·σ_max (Demmel & Veselić 1992)
+    and pinv's cutoff and sdls's per-σ clamps see the right values. Cost O(n·m²) a sweep,
+    no n×n array; nothing allocated."""
+    m, n = w.shape
+    for i in range(m):
+        for j in range(m):
+            u[i, j] = 1.0 if i == j else 0.0
+    for _ in range(JACOBI_SWEEPS):
+        rotated = False
+        for p in range(m - 1):
+            for q in range(p + 1, m):
+                a = 0.0
+                b = 0.0
+                g = 0.0
+                for j in range(n):
+                    wp = w[p, j]
+                    wq = w[q, j]
+                    a += wp * wp
+                    b += wq * wq
+                    g += wp * wq
+                if g == 0.0 or abs(g) <= JACOBI_TOL * math.sqrt(a) * math.sqrt(b):
+                    continue
+                rotated = True
+                # the 2×2 symmetric Schur decomposition of [[a, g], [g, b]] (GVL sec. 8.5.2)
+                zeta = (b - a) / (2.0 * g)
+                t = 1.0 / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                if zeta < 0.0:
+                    t = -t
+                c = 1.0 / math.sqrt(1.0 + t * t)
+                sn = c * t
+                for j in range(n):
+                    wp = w[p, j]
+                    wq = w[q, j]
+                    w[p, j] = c * wp - sn * wq
+                    w[q, j] = sn * wp + c * wq
+                for k in range(m):
+                    up = u[k, p]
+                    uq = u[k, q]
+                    u[k, p] = c * up - sn * uq
+                    u[k, q] = sn * up + c * uq
+        if not rotated:
+            break
+    for i in range(m):
+        a = 0.0
+        for j in range(n):
+            a += w[i, j] * w[i, j]
+        s[i] = math.sqrt(a)
+    for i in range(m - 1):  # selection sort, descending: rows of w with columns of u
+        big = i
+        for k in range(i + 1, m):
+            if s[k] > s[big]:
+                big = k
+        if big != i:
+            s[i], s[big] = s[big], s[i]
+            for j in range(n):
+                w[i, j], w[big, j] = w[big, j], w[i, j]
+            for k in range(m):
+                u[k, i], u[k, big] = u[k, big], u[k, i]

@@ -1,6 +1,6 @@
 """The one compiled IK iteration (`propose`) and the loop that runs it to the end (`run`).
 
-Every iteration, for every method the kernel has (dls, transpose), serial chains and trees alike
+Every iteration, for every method (dls, transpose, pinv, sdls), serial chains and trees alike
 (the algorithm of `ik.loop`, whose numpy version is the tests' oracle; Buss 2004, sec. 5; Buss &
 Kim 2005, sec. 4):
 1. the task error is clamped per target to D_max (orientation rows to γ_max);
@@ -8,7 +8,7 @@ Kim 2005, sec. 4):
    column and the step is solved again; held tips (`Target.hold`) are the primary task and the
    method runs in their null space (task priority, Nakamura 1987; `_priority`);
 3. the step is scaled uniformly to max_step and must not increase the free targets' Σe² (nor
-   worsen the holds past tolerance): dls raises λ four-fold, transpose halves the step, until
+   worsen the holds past tolerance): dls raises λ four-fold, the others halve the step, until
    it descends; an accepted dls step sets the next λ from the gain ratio (Levenberg–Marquardt).
 A step filter (obstacle avoidance) runs between `propose` and the move, in `ik.loop.iterate`.
 
@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from armctl.kinematics.ik import svd_methods
 from armctl.kinematics.jit import njit
 from armctl.kinematics.model import Arm
 from armctl.kinematics.numeric import angle_row, cholesky_solve, forward, point_rows, wrap
@@ -42,7 +43,7 @@ HOLD_RANK = 1e-12
 # blow that noise up into a full step
 NULL_NOISE = 1e-12
 
-METHODS: dict[str, int] = {"dls": 0, "transpose": 1}
+METHODS: dict[str, int] = {"dls": 0, "transpose": 1, "pinv": 2, "sdls": 3}
 STATUS_NAMES: tuple[str, ...] = ("reached", "unreachable", "stalled")
 
 # packed target columns (`pack_targets`)
@@ -81,6 +82,8 @@ def pack_params(base: tuple[float, float], settings: SolverSettings) -> np.ndarr
     p[P_MAXERR] = settings.max_error
     p[P_GAMMA] = settings.gamma_max
     p[P_ALPHA] = math.nan if settings.alpha is None else settings.alpha
+    if settings.method == "sdls":  # the method's one constant reaches `_method` as its alpha
+        p[P_ALPHA] = settings.gamma_max
     p[P_REST] = settings.rest_step
     p[P_BASEX], p[P_BASEY] = base
     return p
@@ -108,7 +111,7 @@ def pack_targets(targets: tuple[Target, ...] | list[Target]) -> np.ndarray:
 
 
 def supports(settings: SolverSettings) -> bool:
-    """Whether the compiled step has the method (pinv and sdls need an SVD: numpy only)."""
+    """Whether the compiled step has the method (it has all four of `settings.METHODS`)."""
     return settings.method in METHODS
 
 
@@ -234,11 +237,30 @@ def _jt_times(jac, free, v, out):
         out[j] = s
 
 
+@njit
+def _row_kinds(tgt, kinds):
+    """kinds[r]: 0.0 a position row, 1.0 an orientation row, over the free (not held) targets'
+    rows in order: sdls's row groups, which `_method` reads from its y (`begin` writes them)."""
+    r = 0
+    for k in range(tgt.shape[0]):
+        if tgt[k, T_HELD] == 0.0:
+            kinds[r] = 0.0
+            kinds[r + 1] = 0.0
+            r += 2
+            if tgt[k, T_HAS_ORI] != 0.0:
+                kinds[r] = 1.0
+                r += 1
+
+
 @njit(inline="always")
 def _method(method, jac, free, e, lam, alpha, a, y, dq):
     """dq = Jᵀ(JJᵀ+λ²I)⁻¹e (dls, Buss 2004 eq. 11) or α Jᵀe (transpose, eqs. 6–7, Buss's α
-    when alpha is NaN), over the free columns."""
+    when alpha is NaN), over the free columns; pinv and sdls (`svd_methods`, with alpha as
+    sdls's γ_max and y as its row kinds)."""
     m, n = jac.shape
+    if method >= 2:
+        svd_methods.svd_step(method, jac, free, e, alpha, a, y, dq)
+        return
     if method == 0 and m == 2:  # one position target: the 2×2 system in closed form
         a11 = lam * lam
         a12 = 0.0
@@ -443,6 +465,7 @@ def begin(parents, lengths, lower, upper, tgt, prm, q0, q, st, ws):
             r += rows
         if pass_held:
             held = mh
+    _row_kinds(tgt, y)
     for j in range(n):
         q[j] = min(max(q0[j], lower[j]), upper[j])
     forward(parents, lengths, prm[P_BASEX], prm[P_BASEY], q, starts, tips, angles)

@@ -1,0 +1,127 @@
+"""The compiled pinv and sdls steps: the branch of `ik.step._method` for methods 2 and 3.
+
+Both start from the SVD J = Σ_i σ_i u_i v_iᵀ of the task Jacobian over the free columns
+(`numeric.row_svd`, one-sided Jacobi: numba's np.linalg.svd would need SciPy's LAPACK) and
+mean exactly what their numpy oracles in `ik.methods` mean:
+
+- pinv (Buss 2004, eqs. 8–9): Δθ = Σ_i v_i (u_iᵀe)/σ_i over σ_i > SINGULAR·σ_max.
+- sdls (Buss & Kim 2005, sec. 3, eqs. 15–22): each singular direction's joint change
+  φ_i = (u_iᵀe/σ_i) v_i is clamped (max-norm) to γ_i = γ_max·min(1, N_i/M_i), with
+  N_i = Σ_l ‖u_{l,i}‖ and M_i = σ_i⁻¹ Σ_j |v_{j,i}| ρ_j, ρ_j = Σ_l ‖∂s_l/∂θ_j‖, over the row
+  groups l (a position target's two rows, an orientation's one: `kinds`); the sum is clamped
+  to γ_max again.
+
+The SVD's working copy of J (m×n) is allocated once per call (the step's scratch has no
+spare m×n block, and a module-level buffer would be shared by the batch's threads).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from armctl.kinematics.jit import njit
+from armctl.kinematics.numeric import row_svd
+
+SINGULAR = 1e-9  # singular values below this (times σ_max) count as zero (pinv and sdls)
+PINV, SDLS = 2, 3  # the method codes of `ik.step.METHODS`
+
+
+@njit
+def svd_step(method, jac, free, e, gamma, u, kinds, dq):
+    """dq = the pinv (method 2) or sdls (method 3) step for the error e, over the free columns
+    of jac (free[j] == 0.0: column j counts as zero and dq[j] is 0).
+
+    gamma is sdls's γ_max; kinds[r] is 0.0 for a position row (with the row after it) and 1.0
+    for an orientation row (sdls's row groups); u (at least m×m) is scratch."""
+    m, n = jac.shape
+    for j in range(n):
+        dq[j] = 0.0
+    if m == 0 or n == 0:
+        return
+    w = np.empty((m, n))
+    sv = np.empty((2, m))  # σ_i, then sdls's Σ_j |w_ij| ρ_j
+    s = sv[0]
+    for r in range(m):
+        for j in range(n):
+            w[r, j] = jac[r, j] if free[j] != 0.0 else 0.0
+    row_svd(w, u, s)
+    if not s[0] > 0.0:
+        return
+    if method == PINV:
+        _pinv(w, u, s, e, dq)
+    else:
+        _sdls(jac, free, w, u, s, sv[1], e, gamma, kinds, dq)
+
+
+@njit
+def _pinv(w, u, s, e, dq):
+    """Δθ = Σ_i v_i (u_iᵀe)/σ_i over the kept σ_i (v_i = w_i/σ_i)."""
+    m, n = w.shape
+    for i in range(m):
+        if not s[i] > SINGULAR * s[0]:
+            continue
+        a = 0.0
+        for r in range(m):
+            a += u[r, i] * e[r]
+        c = a / s[i]
+        inv = 1.0 / s[i]
+        for j in range(n):
+            dq[j] += (w[i, j] * inv) * c
+
+
+@njit
+def _group_norm(x, r, m, kinds, col):
+    """‖x[g, col]‖ for the row group g that starts at row r, and the next group's first row."""
+    if kinds[r] == 0.0 and r + 1 < m:
+        a = x[r, col]
+        b = x[r + 1, col]
+        return math.sqrt(a * a + b * b), r + 2
+    return abs(x[r, col]), r + 1
+
+
+@njit
+def _sdls(jac, free, w, u, s, mw, e, gamma, kinds, dq):
+    """Buss & Kim's per-singular-vector clamps (see the module docstring), then the total's."""
+    m, n = w.shape
+    for i in range(m):
+        mw[i] = 0.0
+    for j in range(n):  # ρ_j on the fly: M_i σ_i² = Σ_j |w_ij| ρ_j needs no n-vector
+        if free[j] == 0.0:
+            continue
+        rho = 0.0
+        r = 0
+        while r < m:
+            g, r = _group_norm(jac, r, m, kinds, j)
+            rho += g
+        for i in range(m):
+            mw[i] += abs(w[i, j]) * rho
+    for i in range(m):
+        if not s[i] > SINGULAR * s[0]:
+            continue
+        a = 0.0
+        for r in range(m):
+            a += u[r, i] * e[r]
+        big_n = 0.0
+        r = 0
+        while r < m:
+            g, r = _group_norm(u, r, m, kinds, i)
+            big_n += g
+        big_m = mw[i] / s[i] / s[i]
+        gamma_i = gamma * min(1.0, big_n / big_m) if big_m > 0.0 else gamma
+        c = a / s[i]
+        inv = 1.0 / s[i]
+        big = 0.0
+        for j in range(n):
+            big = max(big, abs((w[i, j] * inv) * c))
+        scale = gamma_i / big if big > gamma_i else 1.0
+        for j in range(n):
+            dq[j] += ((w[i, j] * inv) * c) * scale
+    big = 0.0
+    for j in range(n):
+        big = max(big, abs(dq[j]))
+    if big > gamma:
+        scale = gamma / big
+        for j in range(n):
+            dq[j] *= scale
