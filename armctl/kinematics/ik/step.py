@@ -86,13 +86,16 @@ def pack_params(base: tuple[float, float], settings: SolverSettings) -> np.ndarr
         p[P_ALPHA] = settings.gamma_max
     p[P_REST] = settings.rest_step
     p[P_BASEX], p[P_BASEY] = base
+    if settings.method in ("pinv", "sdls"):  # their kernels alone compile the SVD (svd_methods)
+        p.flags.writeable = False
     return p
 
 
 @lru_cache(maxsize=256)
 def params(base: tuple[float, float], settings: SolverSettings) -> np.ndarray:
     """`pack_params`, built once per (base, settings); shared, so never written (the kernels
-    only read it; a read-only flag would make numba compile a second specialisation)."""
+    only read it; a read-only flag would make numba compile a second specialisation: pinv's
+    and sdls's are read-only for that, `svd_methods.method_code`)."""
     return pack_params(base, settings)
 
 
@@ -488,7 +491,7 @@ def propose(parents, lengths, lower, upper, tgt, prm, q, st, ws, mh, floor):
     m = task_rows(tgt)
     starts, tips, angles, jac, e, ec, e0, a, y, dq, q_try, free, taken, order, pw = \
         views(ws, n, m)
-    method = int(prm[P_METHOD])
+    method = svd_methods.method_code(prm, P_METHOD)
     tol = prm[P_TOL]
     max_step = prm[P_MAXSTEP]
     alpha = prm[P_ALPHA]

@@ -13,6 +13,14 @@ mean exactly what their numpy oracles in `ik.methods` mean:
 
 The SVD's working copy of J (m×n) is allocated once per call (the step's scratch has no
 spare m×n block, and a module-level buffer would be shared by the batch's threads).
+
+Compiled only when used: numba compiles every function a kernel can reach, even behind a
+runtime branch, and this module would add seconds to every cold first solve. So the choice is
+made by type, at compile time: `step.pack_params` makes pinv's and sdls's parameter array
+read-only, `method_code` reads the method as an int from a writable one and as a float from a
+read-only one, and `svd_step` compiles to this module's code only for a float method code.
+A dls or transpose kernel never contains it; the first pinv or sdls solve compiles (and caches)
+its own specialisation of the step.
 """
 
 from __future__ import annotations
@@ -20,6 +28,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import types
+from numba.extending import overload
 
 from armctl.kinematics.jit import njit
 from armctl.kinematics.numeric import row_svd
@@ -28,8 +38,44 @@ SINGULAR = 1e-9  # singular values below this (times σ_max) count as zero (pinv
 PINV, SDLS = 2, 3  # the method codes of `ik.step.METHODS`
 
 
-@njit
+def method_code(prm, index):
+    """prm[index], the step's method code: an int from a writable prm (dls, transpose), a
+    float from the read-only one of pinv and sdls, so that numba specialises on it."""
+    return int(prm[index]) if prm.flags.writeable else float(prm[index])
+
+
+@overload(method_code)
+def _method_code(prm, index):
+    if prm.mutable:
+        return lambda prm, index: int(prm[index])
+    return lambda prm, index: float(prm[index])
+
+
 def svd_step(method, jac, free, e, gamma, u, kinds, dq):
+    """`_svd_step` for a float method code (see `method_code`); an int code has no SVD
+    compiled in, so pinv or sdls with a writable parameter array is an error, not a guess."""
+    if isinstance(method, int):
+        raise ValueError(_WRITABLE)
+    _svd_step(int(method), jac, free, e, gamma, u, kinds, dq)
+
+
+_WRITABLE = "pinv and sdls need their read-only parameters from ik.step.pack_params"
+
+
+@overload(svd_step)
+def _svd_step_by_type(method, jac, free, e, gamma, u, kinds, dq):
+    if isinstance(method, types.Integer):
+        def no_svd(method, jac, free, e, gamma, u, kinds, dq):
+            raise ValueError(_WRITABLE)
+        return no_svd
+
+    def with_svd(method, jac, free, e, gamma, u, kinds, dq):
+        _svd_step(int(method), jac, free, e, gamma, u, kinds, dq)
+    return with_svd
+
+
+@njit
+def _svd_step(method, jac, free, e, gamma, u, kinds, dq):
     """dq = the pinv (method 2) or sdls (method 3) step for the error e, over the free columns
     of jac (free[j] == 0.0: column j counts as zero and dq[j] is 0).
 
