@@ -41,8 +41,9 @@ def random_problems(seed: int, count: int) -> Iterator[tuple[Arm, np.ndarray, li
         yield arm, q0, targets
 
 
-def test_dls_kernel_matches_numpy_loop_iterate_for_iterate_on_random_trees() -> None:
-    s = SolverSettings(method="dls", max_iterations=150)
+@pytest.mark.parametrize("method", ["dls", "pinv", "sdls"])
+def test_kernel_matches_numpy_loop_iterate_for_iterate_on_random_trees(method: str) -> None:
+    s = SolverSettings(method=method, max_iterations=150)
     statuses = set()
     held = 0
     for arm, q0, targets in random_problems(seed=7, count=40):
@@ -73,10 +74,12 @@ def test_transpose_kernel_agrees_with_numpy_loop_up_to_rounding_at_rest() -> Non
 
 
 
-def test_the_compiled_step_under_the_constraint_filter_matches_the_oracle_step_for_step() -> None:
+@pytest.mark.parametrize("method", ["dls", "sdls"])
+def test_the_compiled_step_under_the_constraint_filter_matches_the_oracle_step_for_step(
+        method: str) -> None:
     # random trees with holds, orientations and limits among circles: the compiled proposal
     # and the numpy one feed the same filter; iterate for iterate they must agree
-    s = SolverSettings(method="dls", max_iterations=60, margin=0.005)
+    s = SolverSettings(method=method, max_iterations=60, margin=0.005)
     rng = np.random.default_rng(3)
     compared = qp = 0
     for arm, q0, targets in random_problems(seed=11, count=25):
