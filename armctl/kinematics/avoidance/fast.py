@@ -22,8 +22,8 @@ from armctl.kinematics.targets import Target
 
 
 def supports(settings: SolverSettings, targets: Sequence[Target] = ()) -> bool:
-    """Whether the compiled step runs the constrained solve: dls and transpose, any targets
-    (positions, orientations, holds); pinv and sdls take the numpy step under the same filter."""
+    """Whether the compiled step runs the constrained solve: every method, any targets
+    (positions, orientations, holds)."""
     return step.supports(settings)
 
 

@@ -4,8 +4,7 @@ of `armctl.kinematics.solve.solve_free` (`kernel_solve`), and many tip targets a
 
 Nothing here iterates by itself: every solve is `step.run`, the loop of `step.propose`. The
 numpy loop (`ik.loop.iterate(compiled=False)`) is the oracle the tests compare it with, iterate
-for iterate, and the solver for `pinv` and `sdls` (they need an SVD, which numba only has with
-SciPy).
+for iterate, for every method.
 """
 
 from __future__ import annotations

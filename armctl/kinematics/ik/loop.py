@@ -282,7 +282,7 @@ class Engine:
 class Reference:
     """The numpy oracle of `Engine`, with the same interface (`start`, `propose`, `settle`, the
     pose, Jacobian, clamped error, trial and proposal of the last `propose`): the tests compare
-    the two iterate for iterate, and pinv and sdls run on it."""
+    the two iterate for iterate."""
 
     def __init__(self, arm: Arm, targets: tuple[Target, ...], settings: SolverSettings) -> None:
         self.arm, self.targets, self.settings = arm, targets, settings
@@ -349,8 +349,8 @@ def ik_step(arm: Arm, q: np.ndarray, targets: Sequence[Target], settings: Solver
     """One iteration from `q` toward `targets`: the next q, inside the joint limits.
 
     A hold target (position None) holds where its tip is at this `q`; a controller that wants
-    it held where it was at the start resolves it once with `resolve_holds`. dls and transpose
-    run the compiled step (`compiled=False`: the numpy oracle), pinv and sdls the numpy one.
+    it held where it was at the start resolves it once with `resolve_holds`. Every method
+    runs the compiled step (`compiled=False`: the numpy oracle).
     """
     q = arm.clamp(np.asarray(q, dtype=float))
     targets = resolve_holds(arm, q, targets)
@@ -372,9 +372,9 @@ def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: Solve
     """Iterate from `q0` (clipped to the limits) until reached, at rest or out of iterations.
 
     Hold targets keep their tips where they are at `q0`. `on_iterate(k, q)` sees every iterate,
-    k = 0 for the start. dls and transpose take the compiled step (`ik.step`; without a filter
+    k = 0 for the start. Every method takes the compiled step (`ik.step`; without a filter
     or callback the whole loop is one compiled call, `step.run`); `compiled=False` runs the
-    numpy oracle of the same step (`Reference`), which pinv and sdls always use. `engine` (an
+    numpy oracle of the same step (`Reference`). `engine` (an
     `Engine` for these targets and settings) saves building one per call.
     """
     q = arm.clamp(np.asarray(q0, dtype=float))

@@ -2,8 +2,9 @@
 
 Each takes the task Jacobian J (m×n; columns of joints that must not move already zeroed) and the
 clamped task error e (m) and returns a joint step Δθ (n). They are the readable reference (the
-tests' oracle); the compiled step `armctl.kinematics.ik.step` has `dls` and `transpose` and is
-tested against these. `priority_step` runs any of them as the secondary task below held tips.
+tests' oracle); the compiled step `armctl.kinematics.ik.step` has all four (pinv and sdls in
+`ik.svd_methods`) and is tested against these. `priority_step` runs any of them as the
+secondary task below held tips.
 """
 
 from __future__ import annotations
@@ -13,9 +14,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from armctl.kinematics.ik.step import HOLD_RANK, NULL_NOISE
+from armctl.kinematics.ik.svd_methods import SINGULAR as _SINGULAR
 from armctl.kinematics.settings import SolverSettings
-
-_SINGULAR = 1e-9  # singular values below this (times σ_max) count as zero
 
 
 def transpose_step(jac: np.ndarray, e: np.ndarray, alpha: float | None = None) -> np.ndarray:
@@ -94,7 +94,7 @@ def method_step(method: str, jac: np.ndarray, e: np.ndarray, settings: SolverSet
 
 def hold_pinv(jac_h: np.ndarray) -> np.ndarray:
     """J_h⁺ = J_hᵀ (J_h J_hᵀ)⁺, the pseudo-inverse through the small symmetric Gram matrix and its
-    eigen-decomposition (the compiled kernel does the same by Jacobi rotations, having no SVD)."""
+    eigen-decomposition (the compiled kernel does the same by Jacobi rotations, `step._sym_eig`)."""
     m, n = jac_h.shape
     if m == 0:
         return np.zeros((n, 0))
