@@ -36,7 +36,8 @@ def test_every_iterate_keeps_the_margin_and_ends_like_the_reference(cls):
             assert drift <= 1e-3
 
 
-def test_dls_and_transpose_take_the_compiled_step_with_any_targets():
-    assert supports(S, (Target(2, (0.1, 0.1)),))
-    assert supports(S, (Target(2, (0.1, 0.1), orientation=0.3),))
-    assert not supports(SolverSettings(method="sdls"), (Target(2, (0.1, 0.1)),))
+@pytest.mark.parametrize("method", ["dls", "transpose", "pinv", "sdls"])
+def test_every_method_takes_the_compiled_step_with_any_targets(method):
+    s = SolverSettings(method=method, margin=scenes.MARGIN)
+    assert supports(s, (Target(2, (0.1, 0.1)),))
+    assert supports(s, (Target(2, (0.1, 0.1), orientation=0.3),))
