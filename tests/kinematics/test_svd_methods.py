@@ -8,6 +8,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -137,32 +138,21 @@ def test_pinv_and_sdls_kernels_are_their_own_specialisation() -> None:
                  0, np.empty(2), ws)
 
 
-PROBLEM = """
-arm:
-  links:
-    - {name: l1, length: 0.10, limits: [-2.6, 2.6], radius: 0.004}
-    - {name: l2, length: 0.10, limits: [-2.6, 2.6], radius: 0.004}
-    - {name: l3, length: 0.10, limits: [-2.6, 2.6], radius: 0.004}
-    - {name: l4, length: 0.10, limits: [-2.6, 2.6], radius: 0.004}
-obstacles:
-  - {center: [0.20, 0.20], radius: 0.04}
-  - {point: [0.0, -0.02], normal: [0.0, 1.0]}
-start: [0.0, 0.3, 0.3, 0.3]
-targets:
-  - {position: [0.0, 0.30]}
-solver: {method: METHOD, margin: 0.01, avoidance: constraint}
-"""
+AROUND = Path(__file__).resolve().parents[2] / "config" / "problems" / "avoid_around.yaml"
 
 
 @pytest.mark.parametrize("method", ["sdls", "pinv"])
 def test_solve_among_obstacles_with_an_svd_method(tmp_path, capsys, method: str) -> None:
-    path = tmp_path / "squeeze.yaml"
-    path.write_text(PROBLEM.replace("METHOD", method))
+    # the README's obstacle problems (a squeeze, a wall the planner goes over, a notch)
+    path = tmp_path / "around.yaml"
+    path.write_text(AROUND.read_text().replace("avoidance: constraint",
+                                               f"avoidance: constraint, method: {method}"))
     code = main(["solve", str(path), "--json"])
-    out = json.loads(capsys.readouterr().out)
-    assert code == 0
-    assert out["status"] == "reached" and out["error"] <= 1e-4
-    assert out["min_clearance"] >= 0.01 - 1e-6
+    out = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert code == 0 and len(out) == 3
+    for problem in out:
+        assert problem["status"] == "reached" and problem["error"] <= 1e-4
+        assert problem["min_clearance"] >= 0.01 - 1e-6
 
 
 @pytest.mark.slow

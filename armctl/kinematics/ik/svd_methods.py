@@ -102,29 +102,45 @@ def _svd_step(method, jac, free, e, gamma, u, kinds, dq):
 
 
 @njit
+def _along(u, s, e, i, m):
+    """u_iᵀe / σ_i, the step along v_i, or NaN for a σ_i that counts as zero."""
+    if not s[i] > SINGULAR * s[0]:
+        return math.nan
+    a = 0.0
+    for r in range(m):
+        a += u[r, i] * e[r]
+    return a / s[i]
+
+
+@njit
 def _pinv(w, u, s, e, dq):
     """Δθ = Σ_i v_i (u_iᵀe)/σ_i over the kept σ_i (v_i = w_i/σ_i)."""
     m, n = w.shape
     for i in range(m):
-        if not s[i] > SINGULAR * s[0]:
+        c = _along(u, s, e, i, m)
+        if math.isnan(c):
             continue
-        a = 0.0
-        for r in range(m):
-            a += u[r, i] * e[r]
-        c = a / s[i]
         inv = 1.0 / s[i]
         for j in range(n):
             dq[j] += (w[i, j] * inv) * c
 
 
 @njit
-def _group_norm(x, r, m, kinds, col):
-    """‖x[g, col]‖ for the row group g that starts at row r, and the next group's first row."""
-    if kinds[r] == 0.0 and r + 1 < m:
-        a = x[r, col]
-        b = x[r + 1, col]
-        return math.sqrt(a * a + b * b), r + 2
-    return abs(x[r, col]), r + 1
+def _group_sum(x, col, m, kinds):
+    """Σ_l ‖x[l, col]‖ over the row groups l of the first m rows (a position's two rows, an
+    orientation's one): ρ_j of a Jacobian column, N_i of a left singular vector."""
+    total = 0.0
+    r = 0
+    while r < m:
+        if kinds[r] == 0.0 and r + 1 < m:
+            a = x[r, col]
+            b = x[r + 1, col]
+            total += math.sqrt(a * a + b * b)
+            r += 2
+        else:
+            total += abs(x[r, col])
+            r += 1
+    return total
 
 
 @njit
@@ -136,27 +152,16 @@ def _sdls(jac, free, w, u, s, mw, e, gamma, kinds, dq):
     for j in range(n):  # ρ_j on the fly: M_i σ_i² = Σ_j |w_ij| ρ_j needs no n-vector
         if free[j] == 0.0:
             continue
-        rho = 0.0
-        r = 0
-        while r < m:
-            g, r = _group_norm(jac, r, m, kinds, j)
-            rho += g
+        rho = _group_sum(jac, j, m, kinds)
         for i in range(m):
             mw[i] += abs(w[i, j]) * rho
     for i in range(m):
-        if not s[i] > SINGULAR * s[0]:
+        c = _along(u, s, e, i, m)
+        if math.isnan(c):
             continue
-        a = 0.0
-        for r in range(m):
-            a += u[r, i] * e[r]
-        big_n = 0.0
-        r = 0
-        while r < m:
-            g, r = _group_norm(u, r, m, kinds, i)
-            big_n += g
+        big_n = _group_sum(u, i, m, kinds)
         big_m = mw[i] / s[i] / s[i]
         gamma_i = gamma * min(1.0, big_n / big_m) if big_m > 0.0 else gamma
-        c = a / s[i]
         inv = 1.0 / s[i]
         big = 0.0
         for j in range(n):
