@@ -38,6 +38,7 @@ from armctl.kinematics.ik.loop import StepContext
 from armctl.kinematics.jit import njit
 from armctl.kinematics.numeric import pair_gap, pair_gradient, pose, self_gap_bound
 from armctl.kinematics.settings import SolverSettings
+from armctl.kinematics.targets import Target
 
 _INF = 1e30
 SHRINKS = 6  # halvings of a step whose true distances violate the floor before it becomes 0
@@ -52,66 +53,6 @@ _SLACK = 1e-9  # metres of round-off a true distance may lose
 # every pair, near or far.
 SELF_ROWS_ALL = 64
 _EQUALITY = 5  # DAQP's constraint sense for an equality row
-
-
-@njit
-def _step_box(q, lower, upper, max_step, dq_task, lo, hi, dq):
-    """The box a step may move in (the joint limits and max_step), and the task step clipped
-    to it."""
-    for j in range(q.shape[0]):
-        lo[j] = min(max(lower[j] - q[j], -max_step), 0.0)
-        hi[j] = max(min(upper[j] - q[j], max_step), 0.0)
-        dq[j] = min(max(dq_task[j], lo[j]), hi[j])
-
-
-@njit
-def _damper_rows(parents, lengths, base, radii, q, kinds, shapes, pair_link, pair_other,
-                 pair_obstacle, pair_end, lo, hi, aim, gain, dq, dist, self_band):
-    """Every pair's gap (into dist; for a self pair far from touching, a lower bound of it, which
-    is all `_safe_fraction` needs), and the damper rows g·Δq >= −ξ(d − d_a) that can bind
-    inside the box lo <= Δq <= hi. Returns (rows, right-hand sides, whether dq violates one);
-    the rows array has one row per pair that can bind, so it is never pairs × n when few can."""
-    n = q.shape[0]
-    starts, tips = pose(parents, lengths, base, q)
-    pairs = pair_link.shape[0]
-    g = np.empty(n)
-    keep = np.empty(pairs, dtype=np.int64)
-    count = 0
-    violated = False
-    long_arm = n > SELF_ROWS_ALL  # then self pairs beyond aim + self_band get no row
-    for k in range(pairs):
-        if long_arm and pair_other[k] >= 0:
-            bound = self_gap_bound(k, starts, tips, radii, pair_link, pair_other)
-            if bound >= aim + self_band:
-                dist[k] = bound
-                continue
-        gap, px, py, nx, ny = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link,
-                                       pair_other, pair_obstacle, pair_end)
-        dist[k] = gap
-        if long_arm and pair_other[k] >= 0 and gap >= aim + self_band:
-            continue
-        pair_gradient(k, gap, px, py, nx, ny, parents, starts, radii, pair_link, pair_other, g)
-        b = -gain * (gap - aim)
-        lowest = 0.0
-        along = 0.0
-        for c in range(n):
-            lowest += min(g[c] * lo[c], g[c] * hi[c])
-            along += g[c] * dq[c]
-        if lowest < b:  # the box lets g·Δq fall below b: the row can bind
-            keep[count] = k
-            count += 1
-            if along < b:
-                violated = True
-    rows = np.empty((count, n))
-    rhs = np.empty(count)
-    for r in range(count):
-        k = keep[r]
-        gap, px, py, nx, ny = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link,
-                                       pair_other, pair_obstacle, pair_end)
-        pair_gradient(k, gap, px, py, nx, ny, parents, starts, radii, pair_link, pair_other,
-                      rows[r])
-        rhs[r] = -gain * (gap - aim)
-    return rows, rhs, violated
 
 
 @njit
@@ -144,6 +85,85 @@ def _safe_fraction(parents, lengths, base, radii, q, dq, kinds, shapes, pair_lin
 
 
 @njit
+def _checked(parents, lengths, base, radii, q, dq, kinds, shapes, pair_link, pair_other,
+             pair_obstacle, pair_end, before, margin):
+    """dq (in place) times its `_safe_fraction`: the true-distance check of every step."""
+    n = q.shape[0]
+    moving = False
+    for c in range(n):
+        moving = moving or dq[c] != 0.0
+    if not moving:
+        return
+    s = _safe_fraction(parents, lengths, base, radii, q, dq, kinds, shapes, pair_link,
+                       pair_other, pair_obstacle, pair_end, before, margin, SHRINKS)
+    for c in range(n):
+        dq[c] = dq[c] * s
+
+
+@njit
+def _dampers(parents, lengths, base, radii, lower, upper, q, dq_task, max_step, kinds, shapes,
+             pair_link, pair_other, pair_obstacle, pair_end, aim, gain, self_band, margin,
+             qp_anyway, lo, hi, dq, dist, rows, bl, bu, g):
+    """The filter's compiled part before the QP, into the caller's buffers (nothing allocated
+    but the pose): the box lo <= Δq <= hi (the joint limits and max_step) and the task step
+    clipped to it (dq); every pair's gap (dist; for a self pair far from touching, a lower
+    bound of it, which is all `_safe_fraction` needs); and the damper rows g·Δq >= −ξ(d − d_a)
+    that can bind inside the box (rows, one per such pair, with DAQP's bounds: bl/bu = the box,
+    then the dampers' right-hand sides and +inf).
+
+    Returns (r, qp): r the number of rows, or −r when `rows` has fewer than r (grow it and call
+    again); qp whether the QP must run (the clipped task step violates a damper, or
+    `qp_anyway`: the holds' equality rows). Without the QP, dq is the step, already checked
+    against the true distances (`_checked`)."""
+    n = q.shape[0]
+    for j in range(n):
+        lo[j] = min(max(lower[j] - q[j], -max_step), 0.0)
+        hi[j] = max(min(upper[j] - q[j], max_step), 0.0)
+        dq[j] = min(max(dq_task[j], lo[j]), hi[j])
+        bl[j] = lo[j]
+        bu[j] = hi[j]
+    starts, tips = pose(parents, lengths, base, q)
+    room = rows.shape[0]
+    count = 0
+    violated = False
+    long_arm = n > SELF_ROWS_ALL  # then self pairs beyond aim + self_band get no row
+    for k in range(pair_link.shape[0]):
+        if long_arm and pair_other[k] >= 0:
+            bound = self_gap_bound(k, starts, tips, radii, pair_link, pair_other)
+            if bound >= aim + self_band:
+                dist[k] = bound
+                continue
+        gap, px, py, nx, ny = pair_gap(k, starts, tips, radii, kinds, shapes, pair_link,
+                                       pair_other, pair_obstacle, pair_end)
+        dist[k] = gap
+        if long_arm and pair_other[k] >= 0 and gap >= aim + self_band:
+            continue
+        row = rows[count] if count < room else g  # written in place: kept if it can bind
+        pair_gradient(k, gap, px, py, nx, ny, parents, starts, radii, pair_link, pair_other,
+                      row)
+        b = -gain * (gap - aim)
+        lowest = 0.0
+        along = 0.0
+        for c in range(n):
+            lowest += min(row[c] * lo[c], row[c] * hi[c])
+            along += row[c] * dq[c]
+        if lowest < b:  # the box lets g·Δq fall below b: the row can bind
+            if count < room:
+                bl[n + count] = b
+                bu[n + count] = _INF
+            count += 1
+            if along < b:
+                violated = True
+    if count > room:
+        return -count, False
+    qp = violated or qp_anyway
+    if not qp:
+        _checked(parents, lengths, base, radii, q, dq, kinds, shapes, pair_link, pair_other,
+                 pair_obstacle, pair_end, dist, margin)
+    return count, qp
+
+
+@njit
 def _hold_drifts(parents, lengths, base, q, links, goals, out):
     """How far each held tip (links[k]) is from its goal at q (into out)."""
     starts, tips = pose(parents, lengths, base, q)
@@ -153,7 +173,8 @@ def _hold_drifts(parents, lengths, base, q, links, goals, out):
 
 
 class ConstraintFilter:
-    """The step filter of mode `constraint`; cheap to build (the scene arrays are cached)."""
+    """The step filter of mode `constraint`; cheap to build (the scene arrays are cached), and
+    it keeps its buffers: a call allocates only what DAQP returns and the Hessian."""
 
     def __init__(self, geo: Geometry, settings: SolverSettings,
                  holds: Sequence[int] = (), hold_drift: float = 5e-4) -> None:
@@ -167,84 +188,104 @@ class ConstraintFilter:
         self.hold_drift = hold_drift
         self.qp_solves = 0
         arm = geo.arm
+        n = arm.n
         self._arm_args = (arm.parents, arm.lengths, arm.base_xy, arm.radii)
         self._pair_args = (geo.kinds, geo.shapes, geo.pair_link, geo.pair_other,
                            geo.pair_obstacle, geo.pair_end)
         self._dist = np.empty(geo.pairs)
         self._self_band = 2.0 * float(np.max(arm.lengths))
+        self._lo, self._hi, self._dq, self._g = (np.empty(n) for _ in range(4))
+        self._grow(min(geo.pairs, 64))
+
+    def _grow(self, rows: int) -> None:
+        """Room for `rows` damper rows (and DAQP's bounds and senses for them)."""
+        n = self.arm.n
+        self._rows = np.empty((rows, n))
+        self._bl, self._bu = np.empty(n + rows), np.empty(n + rows)
+        self._sense = np.zeros(n + rows, dtype=np.intc)
 
     def __call__(self, ctx: StepContext) -> np.ndarray:
-        arm, q = self.arm, ctx.q
-        lo, hi, dq = np.empty(arm.n), np.empty(arm.n), np.empty(arm.n)
-        _step_box(q, arm.lower, arm.upper, ctx.settings.max_step, ctx.dq_task, lo, hi, dq)
-        rows, rhs, violated = _damper_rows(*self._arm_args, q, *self._pair_args, lo, hi,
-                                           self.aim, self.gain, dq, self._dist,
-                                           self._self_band)
-        hold_rows = self._hold_rows(ctx)
-        if violated or hold_rows is not None:
-            dq = self._solve_qp(ctx, rows, rhs, lo, hi, hold_rows)
-        return self._true_check(ctx, q, dq, self._dist)
+        return self.filter_arrays(ctx.q, ctx.jacobian, ctx.error, ctx.dq_task, ctx.targets,
+                                  ctx.settings.max_step)
 
-    def _hold_rows(self, ctx: StepContext) -> tuple[np.ndarray, np.ndarray] | None:
+    def filter_arrays(self, q: np.ndarray, jacobian: np.ndarray, error: np.ndarray,
+                      dq_task: np.ndarray, targets: tuple[Target, ...],
+                      max_step: float) -> np.ndarray:
+        """The filter on the step context's arrays (`StepContext`'s fields without the copies:
+        `ik.loop` passes its engine's scratch, which this only reads): a new array, the step."""
+        arm = self.arm
+        hold_rows = self._hold_rows(jacobian, error, targets)
+        while True:
+            count, qp = _dampers(*self._arm_args, arm.lower, arm.upper, q, dq_task, max_step,
+                                 *self._pair_args, self.aim, self.gain, self._self_band,
+                                 self.margin, hold_rows is not None, self._lo, self._hi,
+                                 self._dq, self._dist, self._rows, self._bl, self._bu, self._g)
+            if count >= 0:
+                break
+            self._grow(min(2 * -count, self.geo.pairs))
+        if not qp:
+            return self._dq.copy()
+        dq = self._solve_qp(jacobian, error, dq_task, count, hold_rows)
+        return self._true_check(targets, q, dq)
+
+    def _hold_rows(self, jacobian: np.ndarray, error: np.ndarray,
+                   targets: tuple[Target, ...]) -> tuple[np.ndarray, np.ndarray] | None:
         """Locked tips as equality rows J_h Δq = e_h: to first order they do not drift at all."""
         if not self.holds:
             return None
         rows, err = [], []
         r = 0
-        for k, t in enumerate(ctx.targets):
+        for k, t in enumerate(targets):
             if k in self.holds:
-                rows.append(ctx.jacobian[r:r + 2])
-                err.append(ctx.error[r:r + 2])
+                rows.append(jacobian[r:r + 2])
+                err.append(error[r:r + 2])
             r += t.rows
         return np.vstack(rows), np.concatenate(err)
 
-    def _solve_qp(self, ctx: StepContext, grad: np.ndarray, rhs: np.ndarray, lo: np.ndarray,
-                  hi: np.ndarray, hold_rows: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
-        """min ½‖JΔq − e‖² + ½λ²‖Δq‖² under the dampers and the box (DAQP); when that is
-        infeasible (a pair inside the margin that cannot open while the tips stay locked),
-        first only forbid every pair from getting worse, then drop the locks."""
-        jac = ctx.jacobian
+    def _solve_qp(self, jac: np.ndarray, error: np.ndarray, dq_task: np.ndarray, k: int,
+                  hold_rows: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+        """min ½‖JΔq − e‖² + ½λ²‖Δq‖² under the k damper rows and the box that `_dampers` left
+        in the buffers (DAQP); when that is infeasible (a pair inside the margin that cannot
+        open while the tips stay locked), first only forbid every pair from getting worse,
+        then drop the locks. The result is clipped to the box, not yet checked."""
         n = self.arm.n
+        lo, hi = self._lo, self._hi
         hess = jac.T @ jac
         hess.flat[::n + 1] += self.damping ** 2
-        lin = -(jac.T @ ctx.error)
+        lin = -(jac.T @ error)
         self.qp_solves += 1
+        grad, bl, bu, sense = self._rows[:k], self._bl[:n + k], self._bu[:n + k], \
+            self._sense[:n + k]
         attempts = [(False, hold_rows), (True, hold_rows)]
         if hold_rows is not None:
             attempts.append((True, None))
-        k = len(rhs)
         for relax, holds in attempts:
-            a = grad
-            bu, bl = np.empty(n + k), np.empty(n + k)
-            bu[:n], bu[n:], bl[:n] = hi, _INF, lo
-            bl[n:] = np.minimum(rhs, 0.0) if relax else rhs
-            sense = np.zeros(n + k, dtype=np.int32)
+            a, lower, upper, kinds = grad, bl, bu, sense
+            if relax:
+                lower = bl.copy()
+                lower[n:] = np.minimum(bl[n:], 0.0)
             if holds is not None:
                 a = np.vstack([grad, holds[0]])
-                bu = np.concatenate([bu, holds[1]])
-                bl = np.concatenate([bl, holds[1]])
-                sense = np.concatenate([sense, np.full(len(holds[1]), _EQUALITY, np.int32)])
+                upper = np.concatenate([bu, holds[1]])
+                lower = np.concatenate([lower, holds[1]])
+                kinds = np.concatenate([sense, np.full(len(holds[1]), _EQUALITY, np.intc)])
             if a.shape[0] == 0:
-                return np.minimum(np.maximum(ctx.dq_task, lo), hi)
-            x, _, flag, _ = daqp.solve(hess, lin, a, bu, bl, sense)
+                return np.minimum(np.maximum(dq_task, lo), hi)
+            x, _, flag, _ = daqp.solve(hess, lin, a, upper, lower, kinds)
             if flag >= 1:
                 x = np.asarray(x, dtype=float)
                 if np.isfinite(x).all():
                     return np.minimum(np.maximum(x, lo), hi)
         return np.zeros(n)
 
-    def _true_check(self, ctx: StepContext, q: np.ndarray, dq: np.ndarray,
-                    before: np.ndarray) -> np.ndarray:
+    def _true_check(self, targets: tuple[Target, ...], q: np.ndarray,
+                    dq: np.ndarray) -> np.ndarray:
         """Halve the step until no pair's true gap ends below min(margin, its gap now) and no
         locked tip drifts past `hold_drift` (or more than it already has)."""
-        if not dq.any():
-            return dq
-        s = _safe_fraction(*self._arm_args, q, dq, *self._pair_args, before, self.margin,
-                           SHRINKS)
-        dq = dq * s
+        _checked(*self._arm_args, q, dq, *self._pair_args, self._dist, self.margin)
         if not self.holds or not dq.any():
             return dq
-        held = [ctx.targets[k] for k in self.holds]
+        held = [targets[k] for k in self.holds]
         links = np.array([t.link for t in held], dtype=np.int64)
         goals = np.array([t.position for t in held], dtype=float).reshape(len(held), 2)
         now, nxt = np.empty(len(held)), np.empty(len(held))

@@ -16,7 +16,7 @@ import numpy as np
 from armctl.kinematics.avoidance.constraint import ConstraintFilter
 from armctl.kinematics.clearance import Geometry
 from armctl.kinematics.ik import step
-from armctl.kinematics.ik.loop import Engine, IKRun, iterate
+from armctl.kinematics.ik.loop import Engine, IKRun, damping_floor, filtered_step, iterate
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import Target
 
@@ -41,9 +41,12 @@ def constrained_iterate(geo: Geometry, q0: np.ndarray, targets: Sequence[Target]
 
 class ConstrainedStep:
     """One iteration of `constrained_iterate` (no holds) as a reusable callable: the control
-    loop's IK step, with its filter (and the filter's buffers) kept for the controller's life.
-    Returns the same q as ``constrained_iterate(geo, q0, targets, settings).q`` with
-    ``settings.max_iterations == 1``."""
+    loop's IK step, with its filter (and the filter's buffers) and its engine kept for the
+    controller's life; a new goal every cycle is written into the engine's packed targets
+    (`Engine.retarget`), not a new engine. Returns the same q as
+    ``constrained_iterate(geo, q0, targets, settings).q`` with ``settings.max_iterations == 1``:
+    the same start (`Engine.start`), the same first iteration (`ik.loop.filtered_step`), only
+    without the loop's bookkeeping (status, path, the pose settled at the result)."""
 
     def __init__(self, geo: Geometry, settings: SolverSettings) -> None:
         self.geo = geo
@@ -52,10 +55,15 @@ class ConstrainedStep:
         self._engine: Engine | None = None  # the compiled step's packed targets and scratch
 
     def __call__(self, q0: np.ndarray, targets: Sequence[Target]) -> np.ndarray:
-        arm, targets = self.geo.arm, tuple(targets)
-        engine = None
-        if step.supports(self.settings) and all(t.position is not None for t in targets):
-            if self._engine is None or self._engine.targets != targets:
-                self._engine = Engine(arm, targets, self.settings)
-            engine = self._engine
-        return iterate(arm, q0, targets, self.settings, self.filt, engine=engine).q
+        arm, settings, targets = self.geo.arm, self.settings, tuple(targets)
+        if not step.supports(settings) or any(t.position is None for t in targets):
+            return iterate(arm, q0, targets, settings, self.filt).q
+        eng = self._engine
+        if eng is None or not eng.retarget(targets):
+            eng = self._engine = Engine(arm, targets, settings)
+        eng.start(q0)
+        q = eng.q.copy()
+        if eng.worst <= settings.tolerance or settings.max_iterations < 1:
+            return q
+        return filtered_step(eng, q, damping_floor(settings, eng.worst), arm, targets,
+                             settings, self.filt)

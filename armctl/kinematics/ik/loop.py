@@ -224,10 +224,33 @@ def _propose(arm: Arm, q: np.ndarray, cost: _Cost, jac: np.ndarray, e: np.ndarra
 
 def _apply_filter(arm: Arm, ctx: StepContext, step_filter: StepFilter) -> np.ndarray:
     """The next q from the filter's step (scaled to max_step, clipped to the limits)."""
-    dq = np.asarray(step_filter(ctx), dtype=float)
+    return _moved(arm, ctx.q, step_filter(ctx), ctx.settings.max_step)
+
+
+def _moved(arm: Arm, q: np.ndarray, dq: np.ndarray, max_step: float) -> np.ndarray:
+    dq = np.asarray(dq, dtype=float)
     if dq.shape != (arm.n,) or not np.isfinite(dq).all():
         raise ValueError(f"step filter returned {dq!r}; it must be {arm.n} finite numbers")
-    return arm.clamp(ctx.q + scale_step(dq, ctx.settings.max_step))
+    return arm.clamp(q + scale_step(dq, max_step))
+
+
+def filtered_step(eng: Engine | Reference, q: np.ndarray, floor: float, arm: Arm,
+                  targets: tuple[Target, ...], settings: SolverSettings,
+                  step_filter: StepFilter) -> np.ndarray:
+    """One iteration under a step filter from q, whose pose and error `eng` holds (after
+    `start` or `settle` at q): the proposal (λ floor `floor`), the filter's step, scaled to
+    max_step and clipped to the limits; the next q, a new array. A filter with a
+    `filter_arrays(q, jacobian, error, dq_task, targets, max_step)` method (the constraint
+    filter) gets the engine's scratch as it is, read-only and not kept; any other gets a
+    `StepContext` of copies."""
+    arrays = getattr(step_filter, "filter_arrays", None)
+    if arrays is not None:
+        eng.propose(q, floor)
+        dq = arrays(q, eng.jac, eng.ec, eng.taken, targets, settings.max_step)
+        return _moved(arm, q, dq, settings.max_step)
+    pose = eng.pose()  # the pose at q, kept (propose writes its trials over it)
+    eng.propose(q, floor)
+    return _apply_filter(arm, eng.context(q, pose, arm, targets, settings), step_filter)
 
 
 class Engine:
@@ -252,6 +275,27 @@ class Engine:
         self.q_try, self.taken = ws[step.R_QTRY, :n], ws[step.R_TAKEN, :n]
         self.ec = ws[step.R_EC, :m]
         self.jac = ws[step.R_JAC:step.R_JAC + m, :n]
+
+    def retarget(self, targets: tuple[Target, ...]) -> bool:
+        """Aim at `targets` instead, in place, when they differ from the packed ones only in
+        their goals (the same links, orientation rows and holds, so the same scratch layout):
+        the control loop's target moves every cycle. False (nothing changed) otherwise."""
+        if targets is self.targets:
+            return True
+        old = self.targets
+        if len(targets) != len(old):
+            return False
+        for t, o in zip(targets, old, strict=True):
+            if (t.position is None or t.link != o.link or t.held != o.held
+                    or (t.orientation is None) != (o.orientation is None)):
+                return False
+        tgt = self.tgt
+        for k, t in enumerate(targets):
+            tgt[k, step.T_X], tgt[k, step.T_Y] = t.position
+            if t.orientation is not None:
+                tgt[k, step.T_ORI] = t.orientation
+        self.targets = targets
+        return True
 
     def start(self, q0: np.ndarray) -> None:
         self.held = step.begin(*self.arrays, self.tgt, self.prm,
@@ -339,7 +383,7 @@ def _stepper(arm: Arm, targets: tuple[Target, ...], settings: SolverSettings,
              compiled: bool | None, engine: Engine | None = None) -> Engine | Reference:
     if not _use_compiled(settings, compiled):
         return Reference(arm, targets, settings)
-    if engine is not None and engine.targets == targets:
+    if engine is not None and engine.retarget(targets):
         return engine
     return Engine(arm, targets, settings)
 
@@ -356,12 +400,10 @@ def ik_step(arm: Arm, q: np.ndarray, targets: Sequence[Target], settings: Solver
     targets = resolve_holds(arm, q, targets)
     eng = _stepper(arm, targets, settings, compiled)
     eng.start(q)
-    pose = eng.pose() if step_filter is not None else None  # the pose at q, kept
-    moved = eng.propose(q, max(settings.damping, MIN_DAMPING))
-    if step_filter is None:
-        return eng.q_try.copy() if moved else q
-    assert pose is not None
-    return _apply_filter(arm, eng.context(q, pose, arm, targets, settings), step_filter)
+    floor = max(settings.damping, MIN_DAMPING)
+    if step_filter is not None:
+        return filtered_step(eng, q, floor, arm, targets, settings, step_filter)
+    return eng.q_try.copy() if eng.propose(q, floor) else q
 
 
 def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: SolverSettings,
@@ -395,14 +437,11 @@ def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: Solve
             break
         if k >= settings.max_iterations:
             break
-        pose = eng.pose() if step_filter is not None else None  # the pose at q, kept
-        moved = eng.propose(q, damping_floor(settings, eng.worst))
+        floor = damping_floor(settings, eng.worst)
         if step_filter is not None:
-            assert pose is not None
-            q_next = _apply_filter(arm, eng.context(q, pose, arm, targets, settings),
-                                   step_filter)
+            q_next = filtered_step(eng, q, floor, arm, targets, settings, step_filter)
             eng.settle(q_next)
-        elif moved:
+        elif eng.propose(q, floor):
             q_next = eng.q_try.copy()
         else:
             q_next = q
