@@ -28,6 +28,7 @@ has no simple-bound form.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import daqp
@@ -98,6 +99,22 @@ def _checked(parents, lengths, base, radii, q, dq, kinds, shapes, pair_link, pai
                        pair_other, pair_obstacle, pair_end, before, margin, SHRINKS)
     for c in range(n):
         dq[c] = dq[c] * s
+
+
+@njit
+def _clipped_checked(parents, lengths, base, radii, q, x, lo, hi, kinds, shapes, pair_link,
+                     pair_other, pair_obstacle, pair_end, before, margin):
+    """The QP's solution x (in place) clipped to the box lo..hi and `_checked`; False (x left
+    as it is) when x is not finite."""
+    n = x.shape[0]
+    for c in range(n):
+        if not math.isfinite(x[c]):
+            return False
+    for c in range(n):
+        x[c] = min(max(x[c], lo[c]), hi[c])
+    _checked(parents, lengths, base, radii, q, x, kinds, shapes, pair_link, pair_other,
+             pair_obstacle, pair_end, before, margin)
+    return True
 
 
 @njit
@@ -195,6 +212,7 @@ class ConstraintFilter:
         self._dist = np.empty(geo.pairs)
         self._self_band = 2.0 * float(np.max(arm.lengths))
         self._lo, self._hi, self._dq, self._g = (np.empty(n) for _ in range(4))
+        self._damping_i = self.damping ** 2 * np.eye(n)
         self._grow(min(geo.pairs, 64))
 
     def _grow(self, rows: int) -> None:
@@ -225,8 +243,8 @@ class ConstraintFilter:
             self._grow(min(2 * -count, self.geo.pairs))
         if not qp:
             return self._dq.copy()
-        dq = self._solve_qp(jacobian, error, dq_task, count, hold_rows)
-        return self._true_check(targets, q, dq)
+        dq = self._solve_qp(q, jacobian, error, dq_task, count, hold_rows)
+        return self._held(targets, q, dq) if self.holds else dq
 
     def _hold_rows(self, jacobian: np.ndarray, error: np.ndarray,
                    targets: tuple[Target, ...]) -> tuple[np.ndarray, np.ndarray] | None:
@@ -242,16 +260,17 @@ class ConstraintFilter:
             r += t.rows
         return np.vstack(rows), np.concatenate(err)
 
-    def _solve_qp(self, jac: np.ndarray, error: np.ndarray, dq_task: np.ndarray, k: int,
+    def _solve_qp(self, q: np.ndarray, jac: np.ndarray, error: np.ndarray,
+                  dq_task: np.ndarray, k: int,
                   hold_rows: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
         """min ½‖JΔq − e‖² + ½λ²‖Δq‖² under the k damper rows and the box that `_dampers` left
         in the buffers (DAQP); when that is infeasible (a pair inside the margin that cannot
         open while the tips stay locked), first only forbid every pair from getting worse,
-        then drop the locks. The result is clipped to the box, not yet checked."""
+        then drop the locks. The result is clipped to the box and checked against the true
+        distances (`_clipped_checked`), a new array."""
         n = self.arm.n
-        lo, hi = self._lo, self._hi
         hess = jac.T @ jac
-        hess.flat[::n + 1] += self.damping ** 2
+        hess += self._damping_i  # + λ²I
         lin = -(jac.T @ error)
         self.qp_solves += 1
         grad, bl, bu, sense = self._rows[:k], self._bl[:n + k], self._bu[:n + k], \
@@ -270,20 +289,21 @@ class ConstraintFilter:
                 lower = np.concatenate([lower, holds[1]])
                 kinds = np.concatenate([sense, np.full(len(holds[1]), _EQUALITY, np.intc)])
             if a.shape[0] == 0:
-                return np.minimum(np.maximum(dq_task, lo), hi)
-            x, _, flag, _ = daqp.solve(hess, lin, a, upper, lower, kinds)
-            if flag >= 1:
-                x = np.asarray(x, dtype=float)
-                if np.isfinite(x).all():
-                    return np.minimum(np.maximum(x, lo), hi)
+                x = np.array(dq_task, dtype=float)
+            else:
+                x, _, flag, _ = daqp.solve(hess, lin, a, upper, lower, kinds)
+                if flag < 1:
+                    continue
+            if _clipped_checked(*self._arm_args, q, x, self._lo, self._hi, *self._pair_args,
+                                self._dist, self.margin):
+                return x
         return np.zeros(n)
 
-    def _true_check(self, targets: tuple[Target, ...], q: np.ndarray,
-                    dq: np.ndarray) -> np.ndarray:
-        """Halve the step until no pair's true gap ends below min(margin, its gap now) and no
-        locked tip drifts past `hold_drift` (or more than it already has)."""
-        _checked(*self._arm_args, q, dq, *self._pair_args, self._dist, self.margin)
-        if not self.holds or not dq.any():
+    def _held(self, targets: tuple[Target, ...], q: np.ndarray,
+              dq: np.ndarray) -> np.ndarray:
+        """The checked step halved until no locked tip drifts past `hold_drift` (or more than
+        it already has)."""
+        if not dq.any():
             return dq
         held = [targets[k] for k in self.holds]
         links = np.array([t.link for t in held], dtype=np.int64)

@@ -26,6 +26,7 @@ A drag that would need a held tip to move so ends at rest with the hold kept: `u
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
@@ -110,7 +111,10 @@ def split_task(targets: Sequence[Target]) -> TaskSplit:
 
 def scale_step(dq: np.ndarray, max_step: float) -> np.ndarray:
     """Uniform scaling to the max joint step (max-norm): the direction is kept, never distorted."""
-    big = float(np.abs(dq).max()) if dq.size else 0.0
+    return _scaled(dq, float(np.abs(dq).max()) if dq.size else 0.0, max_step)
+
+
+def _scaled(dq: np.ndarray, big: float, max_step: float) -> np.ndarray:
     return dq * (max_step / big) if big > max_step else dq
 
 
@@ -228,10 +232,14 @@ def _apply_filter(arm: Arm, ctx: StepContext, step_filter: StepFilter) -> np.nda
 
 
 def _moved(arm: Arm, q: np.ndarray, dq: np.ndarray, max_step: float) -> np.ndarray:
+    """q + dq, dq scaled to max_step (`scale_step`) and the sum clipped to the limits."""
     dq = np.asarray(dq, dtype=float)
-    if dq.shape != (arm.n,) or not np.isfinite(dq).all():
+    big = math.nan
+    if dq.shape == (arm.n,):
+        big = float(np.abs(dq).max()) if dq.size else 0.0  # NaN or inf if any entry is
+    if not math.isfinite(big):
         raise ValueError(f"step filter returned {dq!r}; it must be {arm.n} finite numbers")
-    return arm.clamp(q + scale_step(dq, max_step))
+    return arm.clamp(q + _scaled(dq, big, max_step))
 
 
 def filtered_step(eng: Engine | Reference, q: np.ndarray, floor: float, arm: Arm,
