@@ -19,9 +19,16 @@ alone: the step is checked against the TRUE distances at q + Δq and halved unti
 below min(margin, d_k) (so no slow creep into an obstacle over many small steps), and at rest the
 steps shrink geometrically to zero (no chatter).
 
+One call of the filter is one compiled pass (`_dampers`: the box, every pair's gap, each row
+that can bind written once into buffers the filter keeps, and when no damper binds the true
+check too), then only when a damper binds (or a tip is locked) the QP and one more compiled call
+(`_checked`). The control loop runs this every cycle, so nothing is allocated per call but the
+Hessian and what DAQP returns.
+
 The QP library is DAQP (Arnström, Bemporad & Axehill 2022, a dual active-set solver for small
 dense QPs): it takes two-sided bounds and simple bounds natively, warm-free solves of this size
-take about 10 µs through its Python binding, and it is maintained with wheels for every platform.
+(8 joints, ~16 damper rows) take 4–10 µs through its Python binding, and it is maintained with
+wheels for every platform.
 quadprog (Goldfarb–Idnani) would work too but needs equality/inequality rows stacked by hand and
 has no simple-bound form.
 """
@@ -86,34 +93,27 @@ def _safe_fraction(parents, lengths, base, radii, q, dq, kinds, shapes, pair_lin
 
 
 @njit
-def _checked(parents, lengths, base, radii, q, dq, kinds, shapes, pair_link, pair_other,
-             pair_obstacle, pair_end, before, margin):
-    """dq (in place) times its `_safe_fraction`: the true-distance check of every step."""
+def _checked(parents, lengths, base, radii, q, dq, lo, hi, clip, kinds, shapes, pair_link,
+             pair_other, pair_obstacle, pair_end, before, margin):
+    """dq (in place; with `clip` first clipped to the box lo..hi) times its `_safe_fraction`:
+    the true-distance check of every step. False, dq untouched, when dq is not finite and was
+    to be clipped (a QP's failed solution)."""
     n = q.shape[0]
+    if clip:
+        for c in range(n):
+            if not math.isfinite(dq[c]):
+                return False
+        for c in range(n):
+            dq[c] = min(max(dq[c], lo[c]), hi[c])
     moving = False
     for c in range(n):
         moving = moving or dq[c] != 0.0
     if not moving:
-        return
+        return True
     s = _safe_fraction(parents, lengths, base, radii, q, dq, kinds, shapes, pair_link,
                        pair_other, pair_obstacle, pair_end, before, margin, SHRINKS)
     for c in range(n):
         dq[c] = dq[c] * s
-
-
-@njit
-def _clipped_checked(parents, lengths, base, radii, q, x, lo, hi, kinds, shapes, pair_link,
-                     pair_other, pair_obstacle, pair_end, before, margin):
-    """The QP's solution x (in place) clipped to the box lo..hi and `_checked`; False (x left
-    as it is) when x is not finite."""
-    n = x.shape[0]
-    for c in range(n):
-        if not math.isfinite(x[c]):
-            return False
-    for c in range(n):
-        x[c] = min(max(x[c], lo[c]), hi[c])
-    _checked(parents, lengths, base, radii, q, x, kinds, shapes, pair_link, pair_other,
-             pair_obstacle, pair_end, before, margin)
     return True
 
 
@@ -175,8 +175,8 @@ def _dampers(parents, lengths, base, radii, lower, upper, q, dq_task, max_step, 
         return -count, False
     qp = violated or qp_anyway
     if not qp:
-        _checked(parents, lengths, base, radii, q, dq, kinds, shapes, pair_link, pair_other,
-                 pair_obstacle, pair_end, dist, margin)
+        _checked(parents, lengths, base, radii, q, dq, lo, hi, False, kinds, shapes, pair_link,
+                 pair_other, pair_obstacle, pair_end, dist, margin)
     return count, qp
 
 
@@ -212,7 +212,7 @@ class ConstraintFilter:
         self._dist = np.empty(geo.pairs)
         self._self_band = 2.0 * float(np.max(arm.lengths))
         self._lo, self._hi, self._dq, self._g = (np.empty(n) for _ in range(4))
-        self._damping_i = self.damping ** 2 * np.eye(n)
+        self._damping_i: np.ndarray | None = None  # λ²I, made at the first QP (n² floats)
         self._grow(min(geo.pairs, 64))
 
     def _grow(self, rows: int) -> None:
@@ -267,10 +267,12 @@ class ConstraintFilter:
         in the buffers (DAQP); when that is infeasible (a pair inside the margin that cannot
         open while the tips stay locked), first only forbid every pair from getting worse,
         then drop the locks. The result is clipped to the box and checked against the true
-        distances (`_clipped_checked`), a new array."""
+        distances (`_checked`), a new array."""
         n = self.arm.n
+        if self._damping_i is None:
+            self._damping_i = self.damping ** 2 * np.eye(n)
         hess = jac.T @ jac
-        hess += self._damping_i  # + λ²I
+        hess += self._damping_i
         lin = -(jac.T @ error)
         self.qp_solves += 1
         grad, bl, bu, sense = self._rows[:k], self._bl[:n + k], self._bu[:n + k], \
@@ -294,8 +296,8 @@ class ConstraintFilter:
                 x, _, flag, _ = daqp.solve(hess, lin, a, upper, lower, kinds)
                 if flag < 1:
                     continue
-            if _clipped_checked(*self._arm_args, q, x, self._lo, self._hi, *self._pair_args,
-                                self._dist, self.margin):
+            if _checked(*self._arm_args, q, x, self._lo, self._hi, True, *self._pair_args,
+                        self._dist, self.margin):
                 return x
         return np.zeros(n)
 
