@@ -267,7 +267,8 @@ def numpy_batch_rows(count: int, seed: int, links: tuple[int, ...] = (3, 6),
 def constraint_row(calls: int, seed: int) -> dict[str, Any]:
     """One iteration of the control loop's constrained step (`avoidance.fast.ConstrainedStep`:
     the compiled step, the damper rows, DAQP when a damper binds, the true-distance check) on
-    an 8-link chain among 4 circles, from random collision-free poses toward random targets."""
+    an 8-link chain among 4 circles, from random collision-free poses toward random targets;
+    the medians of the calls that solved the QP and of those that did not, too."""
     from armctl.kinematics.avoidance.fast import ConstrainedStep
     from armctl.kinematics.clearance import clearance_at, geometry
     from armctl.kinematics.obstacles import Circle
@@ -288,16 +289,22 @@ def constraint_row(calls: int, seed: int) -> dict[str, Any]:
             goal = reachable(arm, 1, rng)[0]
             cases.append((q, (Target(n - 1, (float(goal[0]), float(goal[1]))),)))
     step(*cases[0])  # warm up
-    solves = step.filt.qp_solves
-    times = []
+    times, with_qp = [], []
     for q, targets in cases:
+        solves = step.filt.qp_solves
         t0 = time.perf_counter()
         step(q, targets)
         times.append(time.perf_counter() - t0)
+        with_qp.append(step.filt.qp_solves > solves)
+    qp = np.array(with_qp)
+    us = np.array(times) * 1e6
     return {"links": n, "circles": len(obstacles), "calls": calls,
-            "median_us": float(np.median(times)) * 1e6,
-            "p95_us": float(np.percentile(times, 95)) * 1e6,
-            "qp_pct": 100.0 * (step.filt.qp_solves - solves) / calls}
+            "median_us": float(np.median(us)),
+            "p95_us": float(np.percentile(us, 95)),
+            "qp_pct": 100.0 * float(qp.mean()),
+            # the two kinds of call: a damper binds (DAQP runs), or the task step is kept
+            "qp_median_us": float(np.median(us[qp])) if qp.any() else None,
+            "no_qp_median_us": float(np.median(us[~qp])) if not qp.all() else None}
 
 
 def format_report(single: list[dict[str, Any]], batch: list[dict[str, Any]],
@@ -336,9 +343,12 @@ def format_report(single: list[dict[str, Any]], batch: list[dict[str, Any]],
                          f"reached)  {r['speedup']:>5.1f}x")
     if constraint:
         c = constraint
+        split = ", ".join(f"{name} {c[key]:.1f}" for name, key in
+                          (("with the QP", "qp_median_us"), ("without", "no_qp_median_us"))
+                          if c.get(key) is not None)
         lines += ["", f"one constrained step ({c['links']} links, {c['circles']} circles; "
                   f"the QP in {c['qp_pct']:.0f}% of calls): median {c['median_us']:.1f} µs, "
-                  f"p95 {c['p95_us']:.1f} µs"]
+                  f"p95 {c['p95_us']:.1f} µs" + (f" ({split} µs)" if split else "")]
     return "\n".join(lines)
 
 

@@ -56,10 +56,10 @@ class ConstrainedStep:
 
     def __call__(self, q0: np.ndarray, targets: Sequence[Target]) -> np.ndarray:
         arm, settings, targets = self.geo.arm, self.settings, tuple(targets)
-        if not step.supports(settings) or any(t.position is None for t in targets):
-            return iterate(arm, q0, targets, settings, self.filt).q
         eng = self._engine
-        if eng is None or not eng.retarget(targets):
+        if eng is None or not eng.retarget(targets):  # (a hold is never retargeted)
+            if not step.supports(settings) or any(t.position is None for t in targets):
+                return iterate(arm, q0, targets, settings, self.filt).q
             eng = self._engine = Engine(arm, targets, settings)
         eng.start(q0)
         q = eng.q.copy()

@@ -36,6 +36,7 @@ from armctl.kinematics.fk import Pose, forward
 from armctl.kinematics.ik import step
 from armctl.kinematics.ik.methods import method_step, priority_step
 from armctl.kinematics.ik.step import MAX_TRIES, MIN_DAMPING
+from armctl.kinematics.jit import njit
 from armctl.kinematics.model import Arm
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import (
@@ -111,10 +112,7 @@ def split_task(targets: Sequence[Target]) -> TaskSplit:
 
 def scale_step(dq: np.ndarray, max_step: float) -> np.ndarray:
     """Uniform scaling to the max joint step (max-norm): the direction is kept, never distorted."""
-    return _scaled(dq, float(np.abs(dq).max()) if dq.size else 0.0, max_step)
-
-
-def _scaled(dq: np.ndarray, big: float, max_step: float) -> np.ndarray:
+    big = float(np.abs(dq).max()) if dq.size else 0.0
     return dq * (max_step / big) if big > max_step else dq
 
 
@@ -234,12 +232,31 @@ def _apply_filter(arm: Arm, ctx: StepContext, step_filter: StepFilter) -> np.nda
 def _moved(arm: Arm, q: np.ndarray, dq: np.ndarray, max_step: float) -> np.ndarray:
     """q + dq, dq scaled to max_step (`scale_step`) and the sum clipped to the limits."""
     dq = np.asarray(dq, dtype=float)
-    big = math.nan
-    if dq.shape == (arm.n,):
-        big = float(np.abs(dq).max()) if dq.size else 0.0  # NaN or inf if any entry is
-    if not math.isfinite(big):
+    out = np.empty(arm.n)
+    if dq.shape != (arm.n,) or not _move(q, dq, arm.lower, arm.upper, max_step, out):
         raise ValueError(f"step filter returned {dq!r}; it must be {arm.n} finite numbers")
-    return arm.clamp(q + _scaled(dq, big, max_step))
+    return out
+
+
+@njit
+def _move(q, dq, lower, upper, max_step, out):
+    """`_moved`'s arithmetic, compiled (every filtered iteration runs it): out = q + dq with dq
+    scaled uniformly to max_step as `scale_step` does, clipped to the limits as `Arm.clamp`
+    does, the same operations in the same order; False, out untouched, if dq is not finite."""
+    n = q.shape[0]
+    big = 0.0
+    for j in range(n):
+        if not math.isfinite(dq[j]):
+            return False
+        big = max(big, abs(dq[j]))
+    if big > max_step:
+        scale = max_step / big
+        for j in range(n):
+            out[j] = min(max(q[j] + dq[j] * scale, lower[j]), upper[j])
+    else:
+        for j in range(n):
+            out[j] = min(max(q[j] + dq[j], lower[j]), upper[j])
+    return True
 
 
 def filtered_step(eng: Engine | Reference, q: np.ndarray, floor: float, arm: Arm,
