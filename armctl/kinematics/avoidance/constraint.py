@@ -64,14 +64,27 @@ _EQUALITY = 5  # DAQP's constraint sense for an equality row
 
 
 @njit
-def _safe_fraction(parents, lengths, base, radii, q, dq, kinds, shapes, pair_link, pair_other,
-                   pair_obstacle, pair_end, before, margin, shrinks):
-    """The largest of 1, 1/2, 1/4, ... (`shrinks` halvings) such that every pair's TRUE gap at
-    q + s·dq stays >= min(margin, its gap `before`); 0 when none does."""
+def _checked(parents, lengths, base, radii, q, dq, lo, hi, clip, kinds, shapes, pair_link,
+             pair_other, pair_obstacle, pair_end, before, margin):
+    """The true-distance check of every step: dq (in place; with `clip` first clipped to the
+    box lo..hi) times the largest of 1, 1/2, 1/4, ... (SHRINKS halvings, else 0) such that
+    every pair's TRUE gap at q + s·dq stays >= min(margin, its gap `before`). False, dq
+    untouched, when dq is not finite and was to be clipped (a QP's failed solution)."""
     n = q.shape[0]
+    if clip:
+        for c in range(n):
+            if not math.isfinite(dq[c]):
+                return False
+        for c in range(n):
+            dq[c] = min(max(dq[c], lo[c]), hi[c])
+    moving = False
+    for c in range(n):
+        moving = moving or dq[c] != 0.0
+    if not moving:
+        return True
     q_try = np.empty(n)
     s = 1.0
-    for _ in range(shrinks + 1):
+    for _ in range(SHRINKS + 1):
         for c in range(n):
             q_try[c] = q[c] + s * dq[c]
         starts, tips = pose(parents, lengths, base, q_try)
@@ -87,31 +100,10 @@ def _safe_fraction(parents, lengths, base, radii, q, dq, kinds, shapes, pair_lin
                 ok = False
                 break
         if ok:
-            return s
+            break
         s *= 0.5
-    return 0.0
-
-
-@njit
-def _checked(parents, lengths, base, radii, q, dq, lo, hi, clip, kinds, shapes, pair_link,
-             pair_other, pair_obstacle, pair_end, before, margin):
-    """dq (in place; with `clip` first clipped to the box lo..hi) times its `_safe_fraction`:
-    the true-distance check of every step. False, dq untouched, when dq is not finite and was
-    to be clipped (a QP's failed solution)."""
-    n = q.shape[0]
-    if clip:
-        for c in range(n):
-            if not math.isfinite(dq[c]):
-                return False
-        for c in range(n):
-            dq[c] = min(max(dq[c], lo[c]), hi[c])
-    moving = False
-    for c in range(n):
-        moving = moving or dq[c] != 0.0
-    if not moving:
-        return True
-    s = _safe_fraction(parents, lengths, base, radii, q, dq, kinds, shapes, pair_link,
-                       pair_other, pair_obstacle, pair_end, before, margin, SHRINKS)
+    else:
+        s = 0.0
     for c in range(n):
         dq[c] = dq[c] * s
     return True
@@ -124,7 +116,7 @@ def _dampers(parents, lengths, base, radii, lower, upper, q, dq_task, max_step, 
     """The filter's compiled part before the QP, into the caller's buffers (nothing allocated
     but the pose): the box lo <= Δq <= hi (the joint limits and max_step) and the task step
     clipped to it (dq); every pair's gap (dist; for a self pair far from touching, a lower
-    bound of it, which is all `_safe_fraction` needs); and the damper rows g·Δq >= −ξ(d − d_a)
+    bound of it, which is all `_checked` needs); and the damper rows g·Δq >= −ξ(d − d_a)
     that can bind inside the box (rows, one per such pair, with DAQP's bounds: bl/bu = the box,
     then the dampers' right-hand sides and +inf).
 
@@ -174,8 +166,8 @@ def _dampers(parents, lengths, base, radii, lower, upper, q, dq_task, max_step, 
     if count > room:
         return -count, False
     qp = violated or qp_anyway
-    if not qp:
-        _checked(parents, lengths, base, radii, q, dq, lo, hi, False, kinds, shapes, pair_link,
+    if not qp:  # (qp, not a literal False: one specialisation of _checked for both callers)
+        _checked(parents, lengths, base, radii, q, dq, lo, hi, qp, kinds, shapes, pair_link,
                  pair_other, pair_obstacle, pair_end, dist, margin)
     return count, qp
 
