@@ -282,7 +282,8 @@ class Engine:
     """One arm, targets and settings in the compiled step (`ik.step`): `start` (its `begin`) at
     a q0, then `propose` and `settle` on one scratch array, whose row blocks (the pose, the
     Jacobian, the clamped error, the trial and the proposal) this reads without copying. A
-    caller that solves the same targets again (the control loop, every cycle) keeps one."""
+    caller that solves again (the control loop, every cycle, toward a goal that moves:
+    `retarget`) keeps one."""
 
     def __init__(self, arm: Arm, targets: tuple[Target, ...], settings: SolverSettings) -> None:
         self.targets = targets
@@ -442,7 +443,7 @@ def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: Solve
     k = 0 for the start. dls and transpose take the compiled step (`ik.step`; without a filter
     or callback the whole loop is one compiled call, `step.run`); `compiled=False` runs the
     numpy oracle of the same step (`Reference`), which pinv and sdls always use. `engine` (an
-    `Engine` for these targets and settings) saves building one per call.
+    `Engine` for these settings, and targets it can `retarget` to) saves building one per call.
     """
     q = arm.clamp(np.asarray(q0, dtype=float))
     targets = resolve_holds(arm, q, targets)
