@@ -27,7 +27,7 @@ Hessian and what DAQP returns.
 
 The QP library is DAQP (Arnström, Bemporad & Axehill 2022, a dual active-set solver for small
 dense QPs): it takes two-sided bounds and simple bounds natively, warm-free solves of this size
-(8 joints, ~16 damper rows) take 4–10 µs through its Python binding, and it is maintained with
+(8 joints, ~25 damper rows) take 4–10 µs through its Python binding, and it is maintained with
 wheels for every platform.
 quadprog (Goldfarb–Idnani) would work too but needs equality/inequality rows stacked by hand and
 has no simple-bound form.
