@@ -26,6 +26,7 @@ A drag that would need a held tip to move so ends at rest with the hold kept: `u
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
@@ -35,6 +36,7 @@ from armctl.kinematics.fk import Pose, forward
 from armctl.kinematics.ik import step
 from armctl.kinematics.ik.methods import method_step, priority_step
 from armctl.kinematics.ik.step import MAX_TRIES, MIN_DAMPING
+from armctl.kinematics.jit import njit
 from armctl.kinematics.model import Arm
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import (
@@ -224,17 +226,64 @@ def _propose(arm: Arm, q: np.ndarray, cost: _Cost, jac: np.ndarray, e: np.ndarra
 
 def _apply_filter(arm: Arm, ctx: StepContext, step_filter: StepFilter) -> np.ndarray:
     """The next q from the filter's step (scaled to max_step, clipped to the limits)."""
-    dq = np.asarray(step_filter(ctx), dtype=float)
-    if dq.shape != (arm.n,) or not np.isfinite(dq).all():
+    return _moved(arm, ctx.q, step_filter(ctx), ctx.settings.max_step)
+
+
+def _moved(arm: Arm, q: np.ndarray, dq: np.ndarray, max_step: float) -> np.ndarray:
+    """q + dq, dq scaled to max_step (`scale_step`) and the sum clipped to the limits."""
+    dq = np.asarray(dq, dtype=float)
+    out = np.empty(arm.n)
+    if dq.shape != (arm.n,) or not _move(q, dq, arm.lower, arm.upper, max_step, out):
         raise ValueError(f"step filter returned {dq!r}; it must be {arm.n} finite numbers")
-    return arm.clamp(ctx.q + scale_step(dq, ctx.settings.max_step))
+    return out
+
+
+@njit
+def _move(q, dq, lower, upper, max_step, out):
+    """`_moved`'s arithmetic, compiled (every filtered iteration runs it): out = q + dq with dq
+    scaled uniformly to max_step as `scale_step` does, clipped to the limits as `Arm.clamp`
+    does, the same operations in the same order; False, out untouched, if dq is not finite."""
+    n = q.shape[0]
+    big = 0.0
+    for j in range(n):
+        if not math.isfinite(dq[j]):
+            return False
+        big = max(big, abs(dq[j]))
+    if big > max_step:
+        scale = max_step / big
+        for j in range(n):
+            out[j] = min(max(q[j] + dq[j] * scale, lower[j]), upper[j])
+    else:
+        for j in range(n):
+            out[j] = min(max(q[j] + dq[j], lower[j]), upper[j])
+    return True
+
+
+def filtered_step(eng: Engine | Reference, q: np.ndarray, floor: float, arm: Arm,
+                  targets: tuple[Target, ...], settings: SolverSettings,
+                  step_filter: StepFilter) -> np.ndarray:
+    """One iteration under a step filter from q, whose pose and error `eng` holds (after
+    `start` or `settle` at q): the proposal (λ floor `floor`), the filter's step, scaled to
+    max_step and clipped to the limits; the next q, a new array. A filter with a
+    `filter_arrays(q, jacobian, error, dq_task, targets, max_step)` method (the constraint
+    filter) gets the engine's scratch as it is, read-only and not kept; any other gets a
+    `StepContext` of copies."""
+    arrays = getattr(step_filter, "filter_arrays", None)
+    if arrays is not None:
+        eng.propose(q, floor)
+        dq = arrays(q, eng.jac, eng.ec, eng.taken, targets, settings.max_step)
+        return _moved(arm, q, dq, settings.max_step)
+    pose = eng.pose()  # the pose at q, kept (propose writes its trials over it)
+    eng.propose(q, floor)
+    return _apply_filter(arm, eng.context(q, pose, arm, targets, settings), step_filter)
 
 
 class Engine:
     """One arm, targets and settings in the compiled step (`ik.step`): `start` (its `begin`) at
     a q0, then `propose` and `settle` on one scratch array, whose row blocks (the pose, the
     Jacobian, the clamped error, the trial and the proposal) this reads without copying. A
-    caller that solves the same targets again (the control loop, every cycle) keeps one."""
+    caller that solves again (the control loop, every cycle, toward a goal that moves:
+    `retarget`) keeps one."""
 
     def __init__(self, arm: Arm, targets: tuple[Target, ...], settings: SolverSettings) -> None:
         self.targets = targets
@@ -252,6 +301,27 @@ class Engine:
         self.q_try, self.taken = ws[step.R_QTRY, :n], ws[step.R_TAKEN, :n]
         self.ec = ws[step.R_EC, :m]
         self.jac = ws[step.R_JAC:step.R_JAC + m, :n]
+
+    def retarget(self, targets: tuple[Target, ...]) -> bool:
+        """Aim at `targets` instead, in place, when they differ from the packed ones only in
+        their goals (the same links, orientation rows and holds, so the same scratch layout):
+        the control loop's target moves every cycle. False (nothing changed) otherwise."""
+        if targets is self.targets:
+            return True
+        old = self.targets
+        if len(targets) != len(old):
+            return False
+        for t, o in zip(targets, old, strict=True):
+            if (t.position is None or t.link != o.link or t.held != o.held
+                    or (t.orientation is None) != (o.orientation is None)):
+                return False
+        tgt = self.tgt
+        for k, t in enumerate(targets):
+            tgt[k, step.T_X], tgt[k, step.T_Y] = t.position
+            if t.orientation is not None:
+                tgt[k, step.T_ORI] = t.orientation
+        self.targets = targets
+        return True
 
     def start(self, q0: np.ndarray) -> None:
         self.held = step.begin(*self.arrays, self.tgt, self.prm,
@@ -339,7 +409,7 @@ def _stepper(arm: Arm, targets: tuple[Target, ...], settings: SolverSettings,
              compiled: bool | None, engine: Engine | None = None) -> Engine | Reference:
     if not _use_compiled(settings, compiled):
         return Reference(arm, targets, settings)
-    if engine is not None and engine.targets == targets:
+    if engine is not None and engine.retarget(targets):
         return engine
     return Engine(arm, targets, settings)
 
@@ -356,12 +426,10 @@ def ik_step(arm: Arm, q: np.ndarray, targets: Sequence[Target], settings: Solver
     targets = resolve_holds(arm, q, targets)
     eng = _stepper(arm, targets, settings, compiled)
     eng.start(q)
-    pose = eng.pose() if step_filter is not None else None  # the pose at q, kept
-    moved = eng.propose(q, max(settings.damping, MIN_DAMPING))
-    if step_filter is None:
-        return eng.q_try.copy() if moved else q
-    assert pose is not None
-    return _apply_filter(arm, eng.context(q, pose, arm, targets, settings), step_filter)
+    floor = max(settings.damping, MIN_DAMPING)
+    if step_filter is not None:
+        return filtered_step(eng, q, floor, arm, targets, settings, step_filter)
+    return eng.q_try.copy() if eng.propose(q, floor) else q
 
 
 def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: SolverSettings,
@@ -375,7 +443,7 @@ def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: Solve
     k = 0 for the start. Every method takes the compiled step (`ik.step`; without a filter
     or callback the whole loop is one compiled call, `step.run`); `compiled=False` runs the
     numpy oracle of the same step (`Reference`). `engine` (an
-    `Engine` for these targets and settings) saves building one per call.
+    `Engine` for these settings, and targets it can `retarget` to) saves building one per call.
     """
     q = arm.clamp(np.asarray(q0, dtype=float))
     targets = resolve_holds(arm, q, targets)
@@ -395,14 +463,11 @@ def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: Solve
             break
         if k >= settings.max_iterations:
             break
-        pose = eng.pose() if step_filter is not None else None  # the pose at q, kept
-        moved = eng.propose(q, damping_floor(settings, eng.worst))
+        floor = damping_floor(settings, eng.worst)
         if step_filter is not None:
-            assert pose is not None
-            q_next = _apply_filter(arm, eng.context(q, pose, arm, targets, settings),
-                                   step_filter)
+            q_next = filtered_step(eng, q, floor, arm, targets, settings, step_filter)
             eng.settle(q_next)
-        elif moved:
+        elif eng.propose(q, floor):
             q_next = eng.q_try.copy()
         else:
             q_next = q
