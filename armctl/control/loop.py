@@ -33,6 +33,7 @@ chased.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -50,7 +51,7 @@ from armctl.control.planner import PLAN_TIME_LIMIT_S, Planner, PlannerWorker
 from armctl.control.rate import LoopStats, Pacer
 from armctl.control.safety import check_in_range, target_breach
 from armctl.control.warmup import Clearance, Solver, planner_warmup, warm_cycle
-from armctl.errors import InputError, SafetyStop
+from armctl.errors import ArmctlError, InputError, SafetyStop
 from armctl.kinematics.fk import forward
 from armctl.kinematics.free import split_errors
 from armctl.kinematics.model import Arm
@@ -96,6 +97,8 @@ class Joints(Protocol):
     @property
     def upper(self) -> np.ndarray: ...
     def read_positions(self) -> np.ndarray: ...
+    def request_positions(self) -> None: ...
+    def collect_positions(self) -> np.ndarray: ...
     def write_goals(self, q: np.ndarray) -> np.ndarray: ...
     def enable(self) -> np.ndarray: ...
     def disable(self) -> None: ...
@@ -340,23 +343,71 @@ class Controller:
     # --- the cycle ----------------------------------------------------------------------------
 
     def cycle(self) -> Cycle:
-        """One read-step-shape-guard-write cycle, then wait for the next tick of the rate."""
+        """One read-step-shape-guard-write cycle, then wait for the next tick of the rate.
+
+        The sync read goes out first and the command is computed while its statuses travel:
+        the IK, the motion and the guard work on the command's own state, never on the reading,
+        so on a bus the host's work hides behind the wire instead of following it (at 1 Mbaud
+        the statuses of three servos take 450 µs; the command ~150). The statuses are then
+        collected and checked (alerts, range) before the command is written: a fault still
+        stops the writes in the cycle it is seen, and the log pairs each command with the
+        reading taken just before it, as when the read came first. On simulated servos time
+        stands still while the host computes, so the cycles are the same as in that order."""
         if self.q_cmd is None:
             self.start()
         assert self.q_cmd is not None
+        joints = self.joints
         started = time.perf_counter()
         t = self.clock.now()
-        q = np.asarray(self.joints.read_positions(), dtype=float)
+        joints.request_positions()
+        t_sent = time.perf_counter()
+        try:
+            step, clearance, refused, t_ik, t_shape = self._command(t_sent)
+        except BaseException:
+            # The statuses are read, not left on the port for the exit path's exchanges.
+            with contextlib.suppress(ArmctlError):
+                joints.collect_positions()
+            raise
+        t_guard = time.perf_counter()
+        q = np.asarray(joints.collect_positions(), dtype=float)
         check_in_range(q, self.lower, self.upper, self.arm.names)
         t_read = time.perf_counter()
+        sent = np.asarray(joints.write_goals(step.q), dtype=float)
+        t_write = time.perf_counter()
+        # The reference stays continuous: the servos get it rounded to ticks, but a slow start
+        # (less than a tick per cycle) must still accelerate instead of rounding to nothing.
+        self.q_cmd = step.q
+        self.velocity = step.velocity
+        error, orientation_error, tip = tip_errors(self.arm, q, self.targets)
+        present_clearance = self._clearance(q) if self._clearance is not None else math.inf
+        done = time.perf_counter()
+        timing = CycleTiming((t_sent - started) + (t_read - t_guard), t_ik - t_sent,
+                             t_shape - t_ik, t_guard - t_shape, t_write - t_read)
+        cyc = Cycle(self.cycles, t, q, sent, tip, error, clearance, present_clearance,
+                    max(abs(v) for v in self.velocity.tolist()), done - started, timing,
+                    orientation_error)
+        self.last = cyc
+        if self.log is not None:
+            self.log.write(cycle_record(cyc, self.targets, self.holding,
+                                        self.stop_reason if refused else "",
+                                        joints.last_present_ticks, joints.last_goal_ticks))
+        self.cycles += 1
+        self._pacer.wait(cyc.work_s)
+        return cyc
+
+    def _command(self, t0: float) -> tuple[Step, float, bool, float, float]:
+        """This cycle's command from the command's own state (no reading needed): the IK step,
+        the motion, the guard. Returns the step, its clearance, whether the guard refused the
+        IK's step, and when the IK and the shaping ended (perf_counter; `t0` when it began)."""
+        assert self.q_cmd is not None
         shaper = self._shaper
         before = shaper.state()
         braking = self.holding or not (self.targets or self.joint_path)
         if braking:
-            t_ik = t_read
+            t_ik = t0
             step = shaper.brake()
         elif self.joint_path:
-            t_ik = t_read
+            t_ik = t0
             step = self._follow(shaper)
         else:
             goal = np.asarray(self._solver(self.q_cmd, self.targets), dtype=float)
@@ -395,30 +446,7 @@ class Controller:
                 shaper.restore(before)
                 step = shaper.brake()
                 clearance = clear(step.q)
-        t_guard = time.perf_counter()
-        sent = np.asarray(self.joints.write_goals(step.q), dtype=float)
-        t_write = time.perf_counter()
-        # The reference stays continuous: the servos get it rounded to ticks, but a slow start
-        # (less than a tick per cycle) must still accelerate instead of rounding to nothing.
-        self.q_cmd = step.q
-        self.velocity = step.velocity
-        error, orientation_error, tip = tip_errors(self.arm, q, self.targets)
-        present_clearance = self._clearance(q) if self._clearance is not None else math.inf
-        done = time.perf_counter()
-        timing = CycleTiming(t_read - started, t_ik - t_read, t_shape - t_ik,
-                             t_guard - t_shape, t_write - t_guard)
-        cyc = Cycle(self.cycles, t, q, sent, tip, error, clearance, present_clearance,
-                    max(abs(v) for v in self.velocity.tolist()), done - started, timing,
-                    orientation_error)
-        self.last = cyc
-        if self.log is not None:
-            self.log.write(cycle_record(cyc, self.targets, self.holding,
-                                        self.stop_reason if refused else "",
-                                        self.joints.last_present_ticks,
-                                        self.joints.last_goal_ticks))
-        self.cycles += 1
-        self._pacer.wait(cyc.work_s)
-        return cyc
+        return step, clearance, refused, t_ik, t_shape
 
     def _follow(self, shaper: Shaper) -> Step:
         """One cycle along the planned path, passing a waypoint without stopping where that is

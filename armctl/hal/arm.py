@@ -162,7 +162,11 @@ class JointArm:
     # ---- the control cycle --------------------------------------------------------------
 
     def read_ticks(self) -> np.ndarray:
-        ticks = np.array(self._present.read("a read of Present Position", signed=True),
+        self._present.send()
+        return self._received_ticks()
+
+    def _received_ticks(self) -> np.ndarray:
+        ticks = np.array(self._present.receive("a read of Present Position", signed=True),
                          dtype=np.int64)
         self.last_present_ticks = ticks
         return ticks
@@ -170,6 +174,17 @@ class JointArm:
     def read_positions(self) -> np.ndarray:
         """Present joint angles (rad, link order): one GroupSyncRead."""
         return self.calibration.to_rad(self.read_ticks())
+
+    def request_positions(self) -> None:
+        """The first half of `read_positions`: the sync read instruction goes out and the
+        servos' statuses travel while the caller computes; `collect_positions` reads them.
+        Nothing else may use the bus in between."""
+        self._present.send()
+
+    def collect_positions(self) -> np.ndarray:
+        """The second half of `read_positions`: the statuses of `request_positions` (retried
+        per servo, alerts raised) as present joint angles (rad, link order)."""
+        return self.calibration.to_rad(self._received_ticks())
 
     def ticks(self, q) -> np.ndarray:
         """The goal ticks ``q`` (rad) would be sent as (clamped), for display."""

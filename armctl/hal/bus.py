@@ -360,9 +360,19 @@ class SyncReader:
         self.group = _SyncRead(bus.port, bus.ph, item.address, item.size)
         for dxl_id in self.ids:
             self.group.addParam(dxl_id)
+        self._sent: int | None = None  # the result of a `send` whose statuses are not read yet
 
-    def _exchange(self, what: str, check: bool) -> _SyncRead:
-        """One GroupSyncRead; alerts raise unless ``check`` is off.
+    def send(self) -> None:
+        """The sync read instruction alone; `receive` (or `raw`) reads the statuses.
+
+        Why split: the statuses take most of a cycle's wire time (at 1 Mbaud 450 µs for three
+        servos), and the host's work for the cycle's goal needs none of them (the IK steps from
+        the command), so the controller computes it while they travel. Nothing else may use the
+        bus in between: the next exchange would read these statuses as its own."""
+        self._sent = exchange(self.bus.port, self.group.txPacket)
+
+    def _collect(self, what: str, check: bool) -> _SyncRead:
+        """The statuses of the last `send`; alerts raise unless ``check`` is off.
 
         A lost or corrupt status costs only what is missing: the servos before it answered and
         are kept; it and the ones after it (the SDK's reader consumed their statuses while it
@@ -370,7 +380,16 @@ class SyncReader:
         retries count per servo per cycle, and the servo named by the error is the one that
         really stopped answering, not whichever status happened to be lost first."""
         group = self.group
-        result = exchange(self.bus.port, group.txRxPacket)
+        result, self._sent = self._sent, None
+        if result is None:  # `raw`/`read`/`receive` without a `send`: the whole exchange
+            result = exchange(self.bus.port, group.txPacket)
+        if result == COMM_SUCCESS:
+            try:
+                result = group.rxPacket()
+            except _PORT_ERRORS as exc:
+                raise lost_port(self.bus.port, exc) from None
+        else:
+            group.failed_id = None  # nothing went out: no status is due
         if result != COMM_SUCCESS:
             failed = group.failed_id
             if failed is None:  # nothing was read at all (the packet did not go out)
@@ -399,8 +418,9 @@ class SyncReader:
         return list(data), error
 
     def raw(self, what: str = "a sync read", *, check: bool = True) -> dict[int, list[int]]:
-        """ID -> the register bytes, retried as a whole; alerts raise unless ``check`` is off."""
-        group = self._exchange(what, check)
+        """ID -> the register bytes (one exchange, or the statuses of a `send`); alerts raise
+        unless ``check`` is off."""
+        group = self._collect(what, check)
         return {dxl_id: list(group.data_dict[dxl_id]) for dxl_id in self.ids}
 
     def errors(self) -> dict[int, int]:
@@ -408,8 +428,14 @@ class SyncReader:
         return dict(self.group.errors)
 
     def read(self, what: str = "a sync read", *, signed: bool = False) -> list[int]:
-        """The register's value for each servo, in ``ids`` order."""
-        data = self._exchange(what, True).data_dict
+        """The register's value for each servo, in ``ids`` order: one whole exchange."""
+        self.send()
+        return self.receive(what, signed=signed)
+
+    def receive(self, what: str = "a sync read", *, signed: bool = False) -> list[int]:
+        """`read`'s values from the statuses of the last `send` (a whole exchange without one).
+        """
+        data = self._collect(what, True).data_dict
         size = self.item.size
         out = []
         for dxl_id in self.ids:

@@ -247,9 +247,23 @@ class Protocol1Reader(ABC):
         data = self.raw(what)
         return [decode(data[i], 0, self.item.size, signed) for i in self.ids]
 
+    @abstractmethod
+    def send(self) -> None:
+        """Put the read's instruction on the bus ahead of `receive` (`SyncReader.send`'s seam).
+        """
+
+    def receive(self, what: str = "a read", *, signed: bool = False) -> list[int]:
+        """`read`, after a `send` (`SyncReader.receive`'s seam)."""
+        return self.read(what, signed=signed)
+
 
 class EachReader(Protocol1Reader):
     """One READ per servo (AX servos have no BULK READ), each retried on its own."""
+
+    def send(self) -> None:
+        """Nothing goes ahead: each READ waits for its status before the next, so `receive`
+        does the whole read."""
+        return None
 
     def _fetch(self, what: str) -> dict[int, list[int]]:
         out = {}
@@ -268,14 +282,28 @@ class BulkReader(Protocol1Reader):
         self.group = _BulkRead(bus.port, bus.ph)
         for dxl_id in self.ids:
             self.group.addParam(dxl_id, item.address, item.size)
+        self._sent: int | None = None  # the result of a `send` whose statuses are not read yet
+
+    def send(self) -> None:
+        """The BULK READ instruction alone; `receive` reads the statuses (the controller computes
+        while they travel, as with `armctl.hal.bus.SyncReader.send`)."""
+        self.bus.port.is_using = False
+        try:
+            self._sent = self.group.txPacket()
+        except _PORT_ERRORS as exc:
+            raise lost_port(self.bus.port, exc) from None
 
     def _fetch(self, what: str) -> dict[int, list[int]]:
         bus, group = self.bus, self.group
         result = COMM_SUCCESS
+        sent, self._sent = self._sent, None
         for attempt in range(bus.retries + 1):
-            bus.port.is_using = False
             try:
-                result = group.txRxPacket()
+                if attempt == 0 and sent == COMM_SUCCESS:  # the statuses of `send`
+                    result = group.rxPacket()
+                else:
+                    bus.port.is_using = False
+                    result = group.txRxPacket()
             except _PORT_ERRORS as exc:
                 raise lost_port(bus.port, exc) from None
             if result == COMM_SUCCESS:
