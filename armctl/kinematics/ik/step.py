@@ -43,7 +43,8 @@ HOLD_RANK = 1e-12
 # blow that noise up into a full step
 NULL_NOISE = 1e-12
 
-METHODS: dict[str, int] = {"dls": 0, "transpose": 1, "pinv": 2, "sdls": 3}
+METHODS: dict[str, int] = {"dls": 0, "transpose": 1, "pinv": svd_methods.PINV,
+                           "sdls": svd_methods.SDLS}
 STATUS_NAMES: tuple[str, ...] = ("reached", "unreachable", "stalled")
 
 # packed target columns (`pack_targets`)

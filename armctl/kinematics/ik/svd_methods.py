@@ -35,7 +35,7 @@ from armctl.kinematics.jit import njit
 from armctl.kinematics.numeric import row_svd
 
 SINGULAR = 1e-9  # singular values below this (times σ_max) count as zero (pinv and sdls)
-PINV, SDLS = 2, 3  # the method codes of `ik.step.METHODS`
+PINV, SDLS = 2, 3  # their codes in `ik.step.METHODS` (dls and transpose are 0 and 1)
 
 
 def method_code(prm, index):
