@@ -55,7 +55,7 @@ from armctl.kinematics.jit import search_clock
 from armctl.kinematics.model import Arm
 from armctl.kinematics.obstacles import Circle, HalfPlane, Obstacle
 from armctl.kinematics.planning import Budget, Space
-from armctl.kinematics.records import STATUSES, Problem, Result
+from armctl.kinematics.records import STATUSES, Problem, Result, plain_result
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import Target, resolve_holds
 
@@ -132,8 +132,8 @@ def _lone_tip(problem: Problem, t0: float) -> Result | None:
                                t.link, x, y)
     if code == 1 and worst > distance_bound(arm, t) + settings.tolerance:
         return None  # at rest short of what geometry forces: the restarts (`_restarted`)
-    return Result(STATUS_NAMES[code], q, worst, k, None, (time.perf_counter() - t0) * 1e3,
-                  None, problem.name)
+    return plain_result(STATUS_NAMES[code], q, worst, k, (time.perf_counter() - t0) * 1e3,
+                        problem.name)
 
 
 def _judged(problem: Problem, r: Result) -> Result:
