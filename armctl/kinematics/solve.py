@@ -126,10 +126,9 @@ def _lone_tip(problem: Problem, t0: float) -> Result | None:
         _last_tip = (arm, settings, tip)
     if tip is None:
         return None
-    q = np.empty(arm.n)
+    q = np.array(problem.start, dtype=float)  # the start in, the answer out
     x, y = t.position
-    code, worst, k = tip.solve(tip.parents, tip.plan, np.array(problem.start, dtype=float), q,
-                               t.link, x, y)
+    code, worst, k = tip.solve(tip.parents, tip.plan, q, t.link, x, y)
     if code == 1 and worst > distance_bound(arm, t) + settings.tolerance:
         return None  # at rest short of what geometry forces: the restarts (`_restarted`)
     return plain_result(STATUS_NAMES[code], q, worst, k, (time.perf_counter() - t0) * 1e3,

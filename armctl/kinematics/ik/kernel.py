@@ -138,23 +138,31 @@ def solve_one_compiled() -> Callable[..., tuple[int, float, int, int]]:
 
 
 @njit(nogil=True)
-def _solve_tip(parents, plan, q0, q, link, x, y):
-    """`_solve_one` for one position target, the tip of `link` at (x, y), without a path: the
-    packing a caller would do in Python (the target row, the scratch) done here, and the
-    parameters and the arm's float arrays read from one array (`tip_plan`), so that numba's
-    dispatch types four arrays and three numbers. Returns (status, worst, iterations)."""
-    n = q0.shape[0]
+def _solve_tip(parents, plan, q, link, x, y):
+    """`_solve_one` for one position target, the tip of `link` at (x, y), without a path, from
+    the start in q, which gets the answer. What a caller would pack in Python (the target row,
+    the scratch) is packed here, in one allocation, and the parameters and the arm's float
+    arrays are read from one array (`tip_plan`): numba's dispatch types three arrays and three
+    numbers. Returns (status, worst, iterations)."""
+    n = q.shape[0]
     prm = plan[:step.N_PARAMS]
     lengths = plan[step.N_PARAMS:step.N_PARAMS + n]
     lower = plan[step.N_PARAMS + n:step.N_PARAMS + 2 * n]
     upper = plan[step.N_PARAMS + 2 * n:step.N_PARAMS + 3 * n]
-    tgt = np.zeros((1, step.T_COLS))
+    rows, width = step.work_size_jit(n, 2)
+    buf = np.empty((rows + 1, max(width, step.T_COLS)))  # the scratch, then the target's row
+    ws = buf[:rows]
+    tgt = buf[rows:]
+    for c in range(tgt.shape[1]):
+        tgt[0, c] = 0.0
     tgt[0, step.T_LINK] = link
     tgt[0, step.T_X] = x
     tgt[0, step.T_Y] = y
-    ws = np.empty(step.work_size_jit(n, 2))
-    status, worst, k, _ = _solve_one(parents, lengths, lower, upper, tgt, prm, q0,
-                                     np.empty((0, n)), q, ws)
+    q0 = ws[step.R_Q0, :n]
+    for j in range(n):
+        q0[j] = q[j]
+    status, worst, k, _ = _solve_one(parents, lengths, lower, upper, tgt, prm, q0, buf[:0], q,
+                                     ws)
     return status, worst, k
 
 
@@ -182,7 +190,7 @@ def tip_plan(arm: Arm, settings: SolverSettings) -> TipPlan | None:
         one = Arm.serial([1.0])
         _solve_tip(one.parents, np.concatenate([step.pack_params(one.base, SolverSettings()),
                                                 one.lengths, one.lower, one.upper]),
-                   np.zeros(1), np.empty(1), 0, 0.5, 0.5)
+                   np.zeros(1), 0, 0.5, 0.5)
         _tip_warm = True
     return TipPlan(_solve_tip, arm.parents, np.concatenate(
         [step.pack_params(arm.base, settings), arm.lengths, arm.lower, arm.upper]))

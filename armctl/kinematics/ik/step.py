@@ -138,11 +138,11 @@ work_size_jit = njit(work_size)
 
 # rows of the scratch (`views`): starts and tips are 2×n blocks, the rest one row each, then
 # the Jacobian (m rows), JJᵀ + λ²I (m rows) and `_priority`'s 8m + 5 rows. R_STATE holds `run`'s
-# state and R_SEED, R_RETRY, R_KEEP the swung retry's start, iterate and first path row
-# (`kernel._solve_one`), so that neither allocates.
+# state, R_SEED, R_RETRY, R_KEEP the swung retry's start, iterate and first path row
+# (`kernel._solve_one`) and R_Q0 the start of `kernel._solve_tip`, so that none allocates.
 (R_STARTS, R_TIPS, R_ANGLES, R_DQ, R_QTRY, R_FREE, R_TAKEN, R_E, R_EC, R_E0, R_Y,
- R_ORDER, R_STATE, R_SEED, R_RETRY, R_KEEP) = (0, 2, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15,
-                                               16, 17)
+ R_ORDER, R_STATE, R_SEED, R_RETRY, R_KEEP, R_Q0) = (0, 2, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14,
+                                                     15, 16, 17, 18)
 R_JAC = 19
 
 
