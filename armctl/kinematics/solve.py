@@ -22,6 +22,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import replace
 from functools import lru_cache
+from time import perf_counter
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -85,7 +86,7 @@ def solve(problem: Problem, path: bool = False, time_limit: float | None = None)
     without it the answer depends only on the problem; with it a search still running when it
     expires stops and the result has `cut_short` set.
     """
-    t0 = time.perf_counter()
+    t0 = perf_counter()
     if not problem.obstacles and not path:
         done = _lone_tip(problem, t0)
         if done is not None:
@@ -101,7 +102,7 @@ def solve(problem: Problem, path: bool = False, time_limit: float | None = None)
                            name=problem.name)
 
 
-_last_tip: tuple[Arm | None, SolverSettings | None, Any] = (None, None, None)  # kernel.TipPlan
+_last_tip: tuple[Any, ...] = (None, None, None, None, None)  # arm, settings, kernel.TipPlan's
 
 
 def _lone_tip(problem: Problem, t0: float) -> Result | None:
@@ -118,20 +119,19 @@ def _lone_tip(problem: Problem, t0: float) -> Result | None:
     if t.position is None or t.orientation is not None or t.hold:
         return None
     arm, settings = problem.arm, problem.solver
-    last = _last_tip
-    if last[0] is arm and last[1] is settings:
-        tip = last[2]
-    else:
+    last_arm, last_settings, fn, parents, plan = _last_tip
+    if last_arm is not arm or last_settings is not settings:
         tip = kernel().tip_plan(arm, settings)
-        _last_tip = (arm, settings, tip)
-    if tip is None:
+        fn, parents, plan = (None, None, None) if tip is None else tip
+        _last_tip = (arm, settings, fn, parents, plan)
+    if fn is None:
         return None
     q = np.array(problem.start, dtype=float)  # the start in, the answer out
     x, y = t.position
-    code, worst, k = tip.solve(tip.parents, tip.plan, q, t.link, x, y)
+    code, worst, k = fn(parents, plan, q, t.link, x, y)
     if code == 1 and worst > distance_bound(arm, t) + settings.tolerance:
         return None  # at rest short of what geometry forces: the restarts (`_restarted`)
-    return plain_result(STATUS_NAMES[code], q, worst, k, (time.perf_counter() - t0) * 1e3,
+    return plain_result(STATUS_NAMES[code], q, worst, k, (perf_counter() - t0) * 1e3,
                         problem.name)
 
 
