@@ -8,8 +8,10 @@ can simply be computed in line). That is a property of the clock, declared by it
 
 from __future__ import annotations
 
+import os
 import sys
 import time
+from collections.abc import Callable
 from typing import ClassVar, Protocol, runtime_checkable
 
 _PR_SET_TIMERSLACK = 29  # <linux/prctl.h>
@@ -62,4 +64,35 @@ def tight_timer_slack(ns: int = 1000) -> None:
         pass
 
 
-__all__ = ["Clock", "SteppedClock", "WallClock", "tight_timer_slack"]
+def realtime_scheduling(priority: int) -> Callable[[], None] | None:
+    """Run the calling thread under SCHED_FIFO at ``priority`` (1..99); returns the function
+    that puts its old policy back, or None where that is not allowed (no root or RLIMIT_RTPRIO,
+    not Linux) or ``priority`` is 0.
+
+    Why: a loop or a simulated servo that sleeps most of each millisecond is woken by the
+    scheduler only when a core is free; on a busy machine that wait (measured: a median of
+    100-300 µs on two cores with three CPU-bound jobs) is longer than a status packet, and the
+    loop falls to half its rate. A real-time thread is woken at once. Its children start under
+    the normal policy (SCHED_RESET_ON_FORK): a planner worker never inherits it. ros2_control's
+    node asks for the same (SCHED_FIFO) for its loop thread.
+    """
+    fifo = getattr(os, "SCHED_FIFO", None)
+    if not priority or fifo is None or not sys.platform.startswith("linux"):
+        return None
+    try:
+        old_policy = os.sched_getscheduler(0)
+        old_param = os.sched_getparam(0)
+        os.sched_setscheduler(0, fifo | os.SCHED_RESET_ON_FORK, os.sched_param(int(priority)))
+    except (OSError, AttributeError):
+        return None
+
+    def restore() -> None:
+        try:
+            os.sched_setscheduler(0, old_policy, old_param)
+        except OSError:
+            pass
+
+    return restore
+
+
+__all__ = ["Clock", "SteppedClock", "WallClock", "realtime_scheduling", "tight_timer_slack"]

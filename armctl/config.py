@@ -37,7 +37,7 @@ RATE_HZ_RANGE = (5.0, 4000.0)
 _TOP_KEYS = ("name", "arm", "obstacles", "servos", "bus", "control", "calibration")
 _BUS_KEYS = ("port", "baudrate", "protocol", "latency_timer_ms", "timeout_ms", "retries")
 _CONTROL_KEYS = ("rate_hz", "max_speed", "max_accel", "max_jerk", "method", "avoidance", "margin",
-                 "damping", "tolerance", "on_exit", "home", "log")
+                 "damping", "tolerance", "on_exit", "home", "log", "realtime_priority")
 
 
 @dataclass(frozen=True)
@@ -88,6 +88,7 @@ class ControlConfig:
     on_exit: str = "hold"
     home: tuple[float, ...] = ()  # rad per link; () = all zeros
     log: Path | None = None
+    realtime_priority: int = 0  # 1..99: the loop's thread under SCHED_FIFO where allowed
 
     def solver_settings(self, **overrides: Any) -> SolverSettings:
         """The IK settings this config asks for (other SolverSettings fields at defaults)."""
@@ -309,6 +310,8 @@ def _control(raw: Any, arm: Arm, base_dir: Path, where: str) -> ControlConfig:
     values["avoidance"] = _choice(raw.get("avoidance", d.avoidance), AVOIDANCE_MODES,
                                   f"{where}.avoidance")
     values["on_exit"] = _choice(raw.get("on_exit", d.on_exit), ON_EXIT, f"{where}.on_exit")
+    values["realtime_priority"] = _integer(raw.get("realtime_priority", d.realtime_priority),
+                                           f"{where}.realtime_priority", 0, 99)
     home = raw.get("home")
     if home is not None:
         if not isinstance(home, list) or len(home) != arm.n:

@@ -142,6 +142,8 @@ def test_calibration_path_is_relative_to_the_config_file(tmp_path: Path, monkeyp
         ({"control": {"home": [0.0, 3.0]}}, "control.home[1]"),
         ({"control": {"method": "dsl"}}, "'dls'"),
         ({"control": {"on_exit": "off"}}, "control.on_exit"),
+        ({"control": {"realtime_priority": 100}}, "control.realtime_priority: must be in 0..99"),
+        ({"control": {"realtime_priority": True}}, "control.realtime_priority"),
         ({"bus": {"baudrate": 1_000_001}}, "bus.baudrate"),
         ({"bus": {"protocol": 1.0}}, "bus.protocol"),
         ({"bus": {"retries": True}}, "bus.retries"),

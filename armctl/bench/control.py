@@ -30,6 +30,9 @@ from typing import Any
 import numpy as np
 
 BITS_PER_BYTE = 10
+# control.realtime_priority of the paced runs: the loop under SCHED_FIFO where the system allows
+# it, as a 1 kHz loop is meant to run (the paced server asks for its own, higher, priority).
+PACED_PRIORITY = 10
 BAUDS = (1_000_000, 4_000_000)
 DESK = {"point": [0.0, -0.23], "normal": [0.0, 1.0]}
 
@@ -288,6 +291,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--paced-rate", type=float, default=1000.0, metavar="HZ",
                    help="control.rate_hz for the run on `sim serve --pace` at 1 Mbaud "
                    "(default 1000; 0 skips it)")
+    p.add_argument("--paced-priority", type=int, default=PACED_PRIORITY, metavar="N",
+                   help="control.realtime_priority of that run (SCHED_FIFO where allowed; "
+                   f"default {PACED_PRIORITY}, 0: the normal scheduling)")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.set_defaults(func=cmd_bench_control)
 
@@ -301,8 +307,12 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
     rates = teleop_rates(args.seconds)
     terminal = teleop_terminal(args.seconds)
     keys = random_keys(args.presses)
-    paced = paced_bus(args.seconds, args.paced_rate) if args.paced_rate > 0 else None
-    stages = paced_stages(args.seconds, args.paced_rate) if args.paced_rate > 0 else None
+    if not 0 <= args.paced_priority <= 99:
+        raise InputError("--paced-priority must be 0..99")
+    paced = stages = None
+    if args.paced_rate > 0:
+        paced = paced_bus(args.seconds, args.paced_rate, priority=args.paced_priority)
+        stages = paced_stages(args.seconds, args.paced_rate, priority=args.paced_priority)
     if args.json:
         print(json.dumps({"cycle": cost, "teleop": rates, "teleop_terminal": terminal,
                           "random_keys": keys, "paced_bus": paced, "paced_stages": stages},
@@ -349,7 +359,7 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
               f"rate_hz {paced['rate_hz']:g}): {paced['achieved_hz']:.0f} cycles/s, "
               f"{paced['share_of_limit'] * 100:.0f}% of the bus's {paced['bus_limit_hz']:.0f}; "
               f"{paced['overruns']} overruns in {paced['cycles']} cycles (load average "
-              f"{paced['load_avg']:.1f})")
+              f"{paced['load_avg']:.1f}; {_scheduling(paced)})")
     if stages is None:
         pass
     elif "error" in stages:
@@ -365,8 +375,16 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scheduling(paced: dict[str, Any]) -> str:
+    if paced["realtime"]:
+        return f"loop under SCHED_FIFO {paced['priority']}"
+    if paced["priority"]:
+        return "SCHED_FIFO not allowed here: the normal scheduling"
+    return "the normal scheduling"
+
+
 def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
-              baudrate: int = 1_000_000) -> dict[str, Any]:
+              baudrate: int = 1_000_000, priority: int = 0) -> dict[str, Any]:
     """The loop on `armctl sim serve --pace` (bytes take as long as on the wire, Return Delay
     0) over its pty, at ``rate_hz``: the rate achieved and the overruns against the bus's
     theoretical limit (one sync write and one sync read of 3 servos a cycle, 10 bits a byte).
@@ -391,7 +409,8 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
                                        and server.stderr else ""))[-300:]}
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
         try:
-            cycles, elapsed, overruns = _paced_on(config, match[1], baudrate, rate_hz, seconds)
+            cycles, elapsed, overruns, realtime = _paced_on(config, match[1], baudrate, rate_hz,
+                                                            seconds, priority=priority)
         except ArmctlError as exc:  # a pty server starved of CPU misses its statuses
             return {"error": str(exc)}
     finally:
@@ -406,13 +425,15 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
     achieved = cycles / elapsed
     return {"rate_hz": rate_hz, "baud": baudrate, "cycles": cycles, "achieved_hz": achieved,
             "bus_limit_hz": limit, "share_of_limit": achieved / limit, "overruns": overruns,
-            "load_avg": load}
+            "load_avg": load, "priority": priority, "realtime": realtime}
 
 
 def _paced_on(config: Any, port: str, baudrate: int, rate_hz: float, seconds: float,
-              before_cycle: Callable[[Any], None] | None = None) -> tuple[int, float, int]:
+              before_cycle: Callable[[Any], None] | None = None,
+              priority: int = 0) -> tuple[int, float, int, bool]:
     """`_paced_run` of ``config`` on ``port`` at ``baudrate`` and ``rate_hz``, with the nominal
-    calibration and a 1 ms latency timer (what a tuned USB adapter has)."""
+    calibration, a 1 ms latency timer (what a tuned USB adapter has) and
+    ``control.realtime_priority`` ``priority``."""
     import tempfile
     from pathlib import Path
 
@@ -425,14 +446,17 @@ def _paced_on(config: Any, port: str, baudrate: int, rate_hz: float, seconds: fl
         paced = replace(config, calibration=calib,
                         bus=replace(config.bus, port=port, baudrate=baudrate,
                                     latency_timer_ms=1.0, timeout_ms=20.0),
-                        control=replace(config.control, rate_hz=rate_hz))
+                        control=replace(config.control, rate_hz=rate_hz,
+                                        realtime_priority=priority))
         return _paced_run(paced, seconds, before_cycle)
 
 
 def _paced_run(config: Any, seconds: float,
-               before_cycle: Callable[[Any], None] | None = None) -> tuple[int, float, int]:
-    """Cycles run, wall seconds and overruns of a session on `config` sweeping a circle;
-    ``before_cycle(ctl)`` is called before each measured cycle."""
+               before_cycle: Callable[[Any], None] | None = None
+               ) -> tuple[int, float, int, bool]:
+    """Cycles run, wall seconds and overruns of a session on `config` sweeping a circle, and
+    whether the loop ran under SCHED_FIFO; ``before_cycle(ctl)`` is called before each measured
+    cycle."""
     from armctl.control.session import session
     from armctl.errors import SafetyStop
     from armctl.kinematics.targets import Target
@@ -454,7 +478,8 @@ def _paced_run(config: Any, seconds: float,
                 before_cycle(ctl)
             ctl.cycle()
             k += 1
-        return k, time.monotonic() - start, ctl.stats().overruns - before
+        stats = ctl.stats()
+        return k, time.monotonic() - start, stats.overruns - before, stats.realtime
 
 
 def _traced_server(conn: Any, servos: list[tuple[int, str]], baudrate: int) -> None:
@@ -487,7 +512,7 @@ STAGES = ("server_hears", "line_busy", "wire", "server_late", "client_wakes", "h
 
 
 def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
-                 baudrate: int = 1_000_000) -> dict[str, Any]:
+                 baudrate: int = 1_000_000, priority: int = 0) -> dict[str, Any]:
     """Where one cycle's time goes on the paced pty server (median µs per cycle), from the
     server's timing hook and the client's port writes and reads on one monotonic clock:
 
@@ -540,7 +565,8 @@ def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
             marks.append((len(writes), len(reads)))
 
         try:
-            cycles, elapsed, _ = _paced_on(config, path, baudrate, rate_hz, seconds, mark)
+            cycles, elapsed, _, _ = _paced_on(config, path, baudrate, rate_hz, seconds, mark,
+                                              priority)
         except ArmctlError as exc:
             return {"error": str(exc)}
     finally:

@@ -228,6 +228,7 @@ class Controller:
         watchdog_s: float | None = 0.5,
         planner: Planner | None = None,
         plan_time_limit_s: float | None = PLAN_TIME_LIMIT_S,
+        priority: int = 0,
     ) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise InputError(f"control.rate_hz: must be > 0, got {rate_hz}")
@@ -259,7 +260,7 @@ class Controller:
         self._lookahead = Shaper(self.limits, self.period, self.lower, self.upper)
         self._tried: np.ndarray | None = None
         self._blended: np.ndarray | None = None
-        self._pacer = Pacer(self.clock, self.period)
+        self._pacer = Pacer(self.clock, self.period, priority=priority)
         self.targets: tuple[Target, ...] = ()
         self.joint_path: list[np.ndarray] = []  # planner waypoints being followed, next first
         self.holding = True
@@ -566,7 +567,9 @@ class Controller:
             self._planner.submit(problem, self.plan_time_limit_s)
 
     def close(self) -> None:
-        """Stop the planner's worker (a plan still running is abandoned)."""
+        """Stop the planner's worker (a plan still running is abandoned) and give the thread
+        its normal scheduling back."""
+        self._pacer.stop()
         self._planner.close()
 
     def plan_to(self, targets: Sequence[Target], tolerance: float) -> bool:

@@ -88,7 +88,7 @@ def session(
             joints, config.arm, config.obstacles, control.solver_settings(),
             MotionLimits.of(config.arm.n, control.max_speed, control.max_accel,
                             control.max_jerk),
-            control.rate_hz, clock=clock, log=log,
+            control.rate_hz, clock=clock, log=log, priority=control.realtime_priority,
         )
 
         def end(reason: str, done: str) -> None:

@@ -26,7 +26,7 @@ import threading
 import time
 import tty
 
-from armctl.clock import tight_timer_slack
+from armctl.clock import realtime_scheduling, tight_timer_slack
 from armctl.sim.chain import SimChain
 from armctl.sim.clock import SimClock
 
@@ -42,6 +42,10 @@ _TERMIOS_BAUD = {
 _TCGETS2 = 0x802C542A
 _TERMIOS2_SIZE = 44
 _OSPEED_OFFSET = 40
+# SCHED_FIFO priority of a paced server's thread where the system allows it: a servo has a
+# processor of its own, and a stand-in that waits for a busy machine's cores hands its statuses
+# over late (the client's loop, at `control.realtime_priority`, should not outrank it).
+PACE_PRIORITY = 20
 
 
 def _sleep_until(deadline: float) -> None:
@@ -77,6 +81,7 @@ class PtyServer:
         self._serving = False
         self._line_free_at = 0.0  # paced: when the last byte put on the "wire" has arrived
         self.packets_out = 0
+        self.realtime = False  # paced and serving under SCHED_FIFO (`realtime_scheduling`)
         # A timing hook (`armctl bench control`): set to a list and each packet read appends
         # ("in", read at, wire start) and each status ("out", due at, written at), perf_counter
         # seconds (CLOCK_MONOTONIC on Linux, so comparable with a client's in another process).
@@ -88,8 +93,11 @@ class PtyServer:
     def serve_forever(self, poll_s: float = 0.05) -> None:
         """Answer instruction packets until `stop` (from a signal handler or another thread)."""
         self._serving = True
+        restore = None
         if self.pace:
             tight_timer_slack()
+            restore = realtime_scheduling(PACE_PRIORITY)
+        self.realtime = restore is not None
         try:
             while not self._stop.is_set():
                 ready, _, _ = select.select([self._master], [], [], poll_s)
@@ -106,6 +114,8 @@ class PtyServer:
                     self._answer(data, time.perf_counter())
         finally:
             self._serving = False
+            if restore is not None:
+                restore()
             self.close()
 
     def _answer(self, data: bytes, received: float) -> None:

@@ -9,7 +9,7 @@ from typing import ClassVar
 
 import pytest
 
-from armctl.clock import WallClock
+from armctl.clock import WallClock, realtime_scheduling
 from armctl.control.rate import Pacer
 
 PR_GET_TIMERSLACK = 30  # <linux/prctl.h>
@@ -87,3 +87,54 @@ def test_a_wall_clock_pacer_makes_its_thread_sleep_to_the_microsecond() -> None:
     thread.start()
     thread.join()
     assert slack[1] == 1000
+
+
+def _fifo_allowed() -> bool:
+    """Whether this process may run a thread under SCHED_FIFO (root, or RLIMIT_RTPRIO)."""
+    allowed: list[bool] = []
+
+    def probe() -> None:
+        restore = realtime_scheduling(1)
+        allowed.append(restore is not None)
+        if restore is not None:
+            restore()
+
+    thread = threading.Thread(target=probe)
+    thread.start()
+    thread.join()
+    return allowed[0]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SCHED_FIFO is Linux's here")
+def test_a_priority_runs_the_loop_thread_real_time_while_allowed_and_only_until_stop() -> None:
+    import os
+    import subprocess
+
+    seen: dict[str, object] = {}
+
+    def loop_thread() -> None:
+        pacer = Pacer(WallClock(), 0.001, priority=10)
+        pacer.start()
+        seen["running"] = os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK
+        seen["realtime"] = pacer.stats().realtime
+        # A child started from the loop's thread (a planner worker) runs under the normal policy.
+        child = subprocess.run([sys.executable, "-c", "import os; print(os.sched_getscheduler(0))"],
+                               capture_output=True, text=True, check=True)
+        seen["child"] = int(child.stdout)
+        pacer.stop()
+        seen["after"] = os.sched_getscheduler(0)
+
+    thread = threading.Thread(target=loop_thread)
+    thread.start()
+    thread.join()
+    allowed = _fifo_allowed()
+    assert seen["realtime"] is allowed
+    assert seen["running"] == (os.SCHED_FIFO if allowed else os.SCHED_OTHER)
+    assert seen["child"] == os.SCHED_OTHER and seen["after"] == os.SCHED_OTHER
+
+
+def test_no_priority_and_simulated_time_keep_the_normal_scheduling() -> None:
+    assert realtime_scheduling(0) is None
+    pacer = Pacer(StepClock(), 1.0, priority=10)  # simulated time: nothing to be late for
+    pacer.start()
+    assert not pacer.stats().realtime

@@ -7,7 +7,7 @@ import os
 import threading
 
 import pytest
-from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, PacketHandler, PortHandler
+from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, GroupSyncWrite, PacketHandler, PortHandler
 
 from armctl.sim import SimChain, WallClock
 from armctl.sim.pty_server import PtyServer
@@ -44,5 +44,48 @@ def test_paced_statuses_follow_the_wire_and_are_never_early() -> None:
     start = ins[0][2]
     # the 17-byte sync read instruction of 3 IDs, then three 15-byte statuses back to back
     expected = [start + (17 + 15 * k) * byte_s for k in (1, 2, 3)]
+    assert [due for _, due, _ in outs] == pytest.approx(expected, abs=1e-9)
+    assert all(written >= due for _, due, written in outs)
+
+
+def test_a_sync_write_and_the_sync_read_after_it_share_one_half_duplex_line() -> None:
+    """Written back to back, the sync read waits for the sync write's bytes: the line carries
+    one packet at a time, host to servos and servos to host alike (RS-485 is half duplex)."""
+    chain = SimChain.from_servos([(1, "XL430-W250"), (2, "XL430-W250"), (3, "XL430-W250")],
+                                 clock=WallClock(), positions=[100, 200, 300], baudrate=57600)
+    for servo in chain.servos:
+        servo.set_value("Return Delay Time", 0)
+    server = PtyServer(chain, pace=True)
+    server.trace = []
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_s": 0.01}, daemon=True)
+    thread.start()
+    port = PortHandler(server.path)
+    assert port.openPort() and port.setBaudRate(57600)
+    ph = PacketHandler(2.0)
+    try:
+        write = GroupSyncWrite(port, ph, 116, 4)
+        for sid in (1, 2, 3):
+            write.addParam(sid, [0, 8, 0, 0])
+        read = GroupSyncRead(port, ph, 132, 4)
+        for sid in (1, 2, 3):
+            read.addParam(sid)
+        assert write.txPacket() == COMM_SUCCESS
+        assert read.txRxPacket() == COMM_SUCCESS
+    finally:
+        port.closePort()
+        server.stop()
+        thread.join(timeout=2)
+    ins = [e for e in server.trace if e[0] == "in"]
+    outs = [e for e in server.trace if e[0] == "out"]
+    byte_s = 10 / 57600
+    # The sync write (29 bytes) starts when it is read; the sync read (17) when it is read, but
+    # never before the sync write's last byte (the two may also come in one read: 46 bytes).
+    start = ins[0][2]
+    if len(ins) == 1:
+        read_start = start + 29 * byte_s
+    else:
+        received, read_start = ins[1][1], ins[1][2]
+        assert read_start == pytest.approx(max(received, start + 29 * byte_s), abs=1e-9)
+    expected = [read_start + (17 + 15 * k) * byte_s for k in (1, 2, 3)]
     assert [due for _, due, _ in outs] == pytest.approx(expected, abs=1e-9)
     assert all(written >= due for _, due, written in outs)
