@@ -3,6 +3,8 @@
 1. **Cycle cost.** The packaged 3-link arm with its three posts plus a desk (4 obstacles), IK
    `dls` with `constraint` avoidance, on the simulated servos through dynamixel-sdk. A cycle is
    read (sync read, decode) → IK step → limits → clearance guard → write (encode, sync write).
+   The IK, limits and guard run between the sync read's instruction and its statuses (on a bus
+   they overlap the wire), the rest after them; the sum is the host's work either way.
    The time spent inside the simulated servos is measured and subtracted (on hardware that time
    is the servos', not the host's), so what is left is the host's share; it is set against the
    wire time of the cycle's bytes at 1 and 4 Mbaud. The targets sweep a circle through the
@@ -371,7 +373,8 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
               f"{stages['period_us_mean']:.0f}")
         print("    " + ", ".join(f"{name.replace('_', ' ')} {stages[name + '_us_median']:.0f} / "
                                  f"{stages[name + '_us_mean']:.0f}" for name in STAGES))
-        print("    (bus: line busy + wire; the rest is the host's: wake-ups, compute, bookkeeping)")
+        print("    (bus: line busy + wire; the rest is the host's: wake-ups, the checks and "
+              "encoding after the last status, bookkeeping; the IK runs during the wire)")
     return 0
 
 
@@ -521,7 +524,9 @@ def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
     - ``wire``: instruction and the three statuses at 10 bits a byte (bus time);
     - ``server_late``: the last status due -> written (the server's wake-up);
     - ``client_wakes``: the last status written -> the client has read it;
-    - ``host``: that read -> the sync write written (decode, IK, motion, guard, encode);
+    - ``host``: that read -> the sync write written (the last status decoded, the alerts and
+      the range checked, the goals encoded; the IK, the motion and the guard ran while the
+      statuses were on the wire, between the instruction and the first status read);
     - ``after_write``: the sync write -> the next sync read instruction (log, rate keeping).
 
     The stages of a cycle add up to its period; only ``line_busy`` and ``wire`` are the bus's.

@@ -2,7 +2,9 @@
 
 Every cycle at ``control.rate_hz``:
 
-1. read the present positions (one GroupSyncRead); a joint outside its calibrated range stops;
+1. read the present positions (one GroupSyncRead); a joint outside its calibrated range stops.
+   The read's instruction goes out first and its statuses are collected (and checked) after
+   steps 2 and 3, which need none of them: on a bus the host computes while they travel;
 2. take one IK step toward the current targets with the configured avoidance. The step starts
    from the last *command*, not the reading: the command is the smooth reference the servos track
    a few ticks behind, and stepping from it keeps servo lag and encoder noise out of the IK;
