@@ -102,6 +102,8 @@ class Joints(Protocol):
     def request_positions(self) -> None: ...
     def collect_positions(self) -> np.ndarray: ...
     def write_goals(self, q: np.ndarray) -> np.ndarray: ...
+    def prepare_goals(self, q: np.ndarray) -> np.ndarray: ...
+    def send_goals(self) -> None: ...
     def enable(self) -> np.ndarray: ...
     def disable(self) -> None: ...
     def set_profile(self, max_speed: float, max_accel: float) -> None: ...
@@ -366,16 +368,18 @@ class Controller:
         t_sent = time.perf_counter()
         try:
             step, clearance, refused, t_ik, t_shape = self._command(t_sent)
+            t_guard = time.perf_counter()
+            sent = np.asarray(joints.prepare_goals(step.q), dtype=float)  # clamped, encoded
         except BaseException:
             # The statuses are read, not left on the port for the exit path's exchanges.
             with contextlib.suppress(ArmctlError):
                 joints.collect_positions()
             raise
-        t_guard = time.perf_counter()
+        t_prepared = time.perf_counter()
         q = np.asarray(joints.collect_positions(), dtype=float)
         check_in_range(q, self.lower, self.upper, self.arm.names)
         t_read = time.perf_counter()
-        sent = np.asarray(joints.write_goals(step.q), dtype=float)
+        joints.send_goals()
         t_write = time.perf_counter()
         # The reference stays continuous: the servos get it rounded to ticks, but a slow start
         # (less than a tick per cycle) must still accelerate instead of rounding to nothing.
@@ -384,8 +388,9 @@ class Controller:
         error, orientation_error, tip = tip_errors(self.arm, q, self.targets)
         present_clearance = self._clearance(q) if self._clearance is not None else math.inf
         done = time.perf_counter()
-        timing = CycleTiming((t_sent - started) + (t_read - t_guard), t_ik - t_sent,
-                             t_shape - t_ik, t_guard - t_shape, t_write - t_read)
+        timing = CycleTiming((t_sent - started) + (t_read - t_prepared), t_ik - t_sent,
+                             t_shape - t_ik, t_guard - t_shape,
+                             (t_prepared - t_guard) + (t_write - t_read))
         cyc = Cycle(self.cycles, t, q, sent, tip, error, clearance, present_clearance,
                     max(abs(v) for v in self.velocity.tolist()), done - started, timing,
                     orientation_error)

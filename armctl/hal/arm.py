@@ -139,6 +139,7 @@ class JointArm:
         self.watchdog_s: float | None = None
         self.last_goal_ticks: np.ndarray | None = None  # what the last goal write sent
         self.last_present_ticks: np.ndarray | None = None  # what the last position read got
+        self._prepared: list[int] = []  # the goal ticks of the last `prepare_goals`
 
     # ---- registers shared by all servos -------------------------------------------------
 
@@ -193,10 +194,23 @@ class JointArm:
     def write_goals(self, q) -> np.ndarray:
         """Send goal angles (rad, link order), clamped to the calibrated range: one
         GroupSyncWrite. Returns the angles actually sent. NaN raises SafetyStop, nothing sent."""
+        sent = self.prepare_goals(q)
+        self.send_goals()
+        return sent
+
+    def prepare_goals(self, q) -> np.ndarray:
+        """The first half of `write_goals`: the goals clamped and encoded, nothing sent yet
+        (`send_goals` sends them); returns the angles they stand for. The controller prepares
+        while the statuses it must check first are still on the wire."""
         ticks, sent = self.calibration.goal(q)
-        self._goal.write(ticks)
-        self.last_goal_ticks = np.array(ticks, dtype=np.int64)
+        self._goal.prepare(ticks)
+        self._prepared = ticks
         return np.array(sent)
+
+    def send_goals(self) -> None:
+        """The second half of `write_goals`: the GroupSyncWrite of the goals last prepared."""
+        self._goal.send()
+        self.last_goal_ticks = np.array(self._prepared, dtype=np.int64)
 
     # ---- torque -------------------------------------------------------------------------
 

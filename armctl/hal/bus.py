@@ -458,9 +458,14 @@ class SyncWriter:
             self.group.addParam(dxl_id, to_bytes(0, item.size))
 
     def write(self, values: Sequence[int]) -> None:
-        """Set every servo's value and send the one SYNC WRITE. The group's parameter block is
-        built here in one pass (what changeParam per ID and the SDK's makeParam would build);
-        the packet still goes out through GroupSyncWrite.txPacket."""
+        """Set every servo's value and send the one SYNC WRITE."""
+        self.prepare(values)
+        self.send()
+
+    def prepare(self, values: Sequence[int]) -> None:
+        """Set every servo's value for the next `send`. The group's parameter block is built
+        here in one pass (what changeParam per ID and the SDK's makeParam would build); the
+        packet still goes out through GroupSyncWrite.txPacket."""
         group = self.group
         size = self.item.size
         mask = (1 << (8 * size)) - 1
@@ -472,7 +477,10 @@ class SyncWriter:
             param.extend(data)
         group.param = param
         group.is_param_changed = False
-        result = exchange(self.bus.port, group.txPacket)
+
+    def send(self) -> None:
+        """The SYNC WRITE of the values last `prepare`d."""
+        result = exchange(self.bus.port, self.group.txPacket)
         if result != COMM_SUCCESS:
             raise CommError(
                 f"sync write of {len(self.ids)} servos failed on {self.bus.port.getPortName()} "
