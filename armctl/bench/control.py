@@ -290,9 +290,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="length of the paced teleop run (default 3 s)")
     p.add_argument("--presses", type=int, default=10_000,
                    help="random key presses (default 10000)")
-    p.add_argument("--paced-rate", type=float, default=1000.0, metavar="HZ",
-                   help="control.rate_hz for the run on `sim serve --pace` at 1 Mbaud "
-                   "(default 1000; 0 skips it)")
+    p.add_argument("--paced-rate", type=float, nargs="+", default=[1000.0, 900.0], metavar="HZ",
+                   help="control.rate_hz for the runs on `sim serve --pace` at 1 Mbaud (default "
+                   "1000, the issue's goal, and 900, a rate the pty's turn-arounds leave room "
+                   "for; the breakdown is of the first; 0 skips them)")
     p.add_argument("--paced-priority", type=int, default=PACED_PRIORITY, metavar="N",
                    help="control.realtime_priority of that run (SCHED_FIFO where allowed; "
                    f"default {PACED_PRIORITY}, 0: the normal scheduling)")
@@ -305,19 +306,23 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
 
     if args.cycles < 10 or not 0 < args.seconds < math.inf or args.presses < 1:
         raise InputError("--cycles must be >= 10, --seconds finite and > 0 and --presses >= 1")
+    if not 0 <= args.paced_priority <= 99:
+        raise InputError("--paced-priority must be 0..99")
+    paced_rates = [r for r in args.paced_rate if r > 0]
+    if any(not math.isfinite(r) for r in paced_rates):
+        raise InputError("--paced-rate must be finite")
     cost = cycle_cost(args.cycles)
     rates = teleop_rates(args.seconds)
     terminal = teleop_terminal(args.seconds)
     keys = random_keys(args.presses)
-    if not 0 <= args.paced_priority <= 99:
-        raise InputError("--paced-priority must be 0..99")
-    paced = stages = None
-    if args.paced_rate > 0:
-        paced = paced_bus(args.seconds, args.paced_rate, priority=args.paced_priority)
-        stages = paced_stages(args.seconds, args.paced_rate, priority=args.paced_priority)
+    runs = [paced_bus(args.seconds, r, priority=args.paced_priority) for r in paced_rates]
+    paced = runs[0] if runs else None
+    stages = (paced_stages(args.seconds, paced_rates[0], priority=args.paced_priority)
+              if paced_rates else None)
     if args.json:
         print(json.dumps({"cycle": cost, "teleop": rates, "teleop_terminal": terminal,
-                          "random_keys": keys, "paced_bus": paced, "paced_stages": stages},
+                          "random_keys": keys, "paced_bus": paced, "paced_bus_runs": runs,
+                          "paced_stages": stages},
                          indent=2))
         return 0
     print(f"control cycle ({cost['scene']}, {cost['cycles']} cycles, simulated servos "
@@ -352,16 +357,15 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
           f"{keys['goals_outside_limits']} goals outside limits, min clearance "
           f"{keys['min_clearance_mm']:.1f} mm (margin {keys['margin_mm']:.0f}), "
           f"crash: {keys['crash'] or 'none'}, clean exit: {'yes' if keys['clean_exit'] else 'NO'}")
-    if paced is None:
-        pass
-    elif "error" in paced:
-        print(f"paced bus: not measured ({paced['error'].strip()})")
-    else:
-        print(f"paced bus (sim serve --pace, {paced['baud'] // 1000} kbaud, Return Delay 0, "
-              f"rate_hz {paced['rate_hz']:g}): {paced['achieved_hz']:.0f} cycles/s, "
-              f"{paced['share_of_limit'] * 100:.0f}% of the bus's {paced['bus_limit_hz']:.0f}; "
-              f"{paced['overruns']} overruns in {paced['cycles']} cycles (load average "
-              f"{paced['load_avg']:.1f}; {_scheduling(paced)})")
+    for run in runs:
+        if "error" in run:
+            print(f"paced bus: not measured ({run['error'].strip()})")
+            continue
+        print(f"paced bus (sim serve --pace, {run['baud'] // 1000} kbaud, Return Delay 0, "
+              f"rate_hz {run['rate_hz']:g}): {run['achieved_hz']:.0f} cycles/s, "
+              f"{run['share_of_limit'] * 100:.0f}% of the bus's {run['bus_limit_hz']:.0f}; "
+              f"{run['overruns']} overruns in {run['cycles']} cycles (load average "
+              f"{run['load_avg']:.1f}; {_scheduling(run)})")
     if stages is None:
         pass
     elif "error" in stages:
