@@ -308,9 +308,9 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
         raise InputError("--cycles must be >= 10, --seconds finite and > 0 and --presses >= 1")
     if not 0 <= args.paced_priority <= 99:
         raise InputError("--paced-priority must be 0..99")
+    if any(not (math.isfinite(r) and r >= 0) for r in args.paced_rate):
+        raise InputError("--paced-rate must be finite and >= 0 (0 skips the paced runs)")
     paced_rates = [r for r in args.paced_rate if r > 0]
-    if any(not math.isfinite(r) for r in paced_rates):
-        raise InputError("--paced-rate must be finite")
     cost = cycle_cost(args.cycles)
     rates = teleop_rates(args.seconds)
     terminal = teleop_terminal(args.seconds)
