@@ -4,6 +4,7 @@ and a cycle that fails in between leaves no status on the port for the next exch
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 from collections.abc import Iterator, Sequence
@@ -47,8 +48,10 @@ class Recorder:
         port.writePort, port.readPort = recorded_write, recorded_read
 
 
-def controller(joints: JointArm, config) -> tuple[Controller, Recorder]:
-    """A controller on `joints` whose IK steps and port traffic are recorded."""
+@contextlib.contextmanager
+def controller(joints: JointArm, config) -> Iterator[tuple[Controller, Recorder]]:
+    """A controller on `joints` whose IK steps and port traffic are recorded; torque off after.
+    """
     solve = make_solver(config.arm, (), config.control.solver_settings())
     recorder = Recorder(joints.port)
 
@@ -59,19 +62,18 @@ def controller(joints: JointArm, config) -> tuple[Controller, Recorder]:
     ctl = Controller(joints, config.arm, (), config.control.solver_settings(),
                      MotionLimits.of(config.arm.n, 1.5, 8.0), 100.0, solver=recorded_solve,
                      watchdog_s=None)
-    return ctl, recorder
-
-
-@pytest.fixture
-def arm_and_solver() -> Iterator[tuple[Controller, Recorder]]:
-    config = replace(default_config(), obstacles=())
-    joints = connect(config, "sim", quiet=True)
-    ctl, recorder = controller(joints, config)
     try:
         yield ctl, recorder
     finally:
         ctl.close()
         joints.close(on_exit="torque_off")
+
+
+@pytest.fixture
+def arm_and_solver() -> Iterator[tuple[Controller, Recorder]]:
+    config = replace(default_config(), obstacles=())
+    with controller(connect(config, "sim", quiet=True), config) as running:
+        yield running
 
 
 @pytest.fixture
@@ -90,13 +92,11 @@ def on_a_pty() -> Iterator[tuple[Controller, SimChain]]:
     thread.start()
     config = replace(default_config(), obstacles=())
     config = replace(config, bus=replace(config.bus, baudrate=57600, timeout_ms=500.0))
-    joints = connect(config, port=server.path, calibration=nominal_for(config))
-    ctl, _ = controller(joints, config)
     try:
-        yield ctl, chain
+        with controller(connect(config, port=server.path, calibration=nominal_for(config)),
+                        config) as (ctl, _):
+            yield ctl, chain
     finally:
-        ctl.close()
-        joints.close(on_exit="torque_off")
         server.stop()
         thread.join(timeout=5)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import threading
+from collections.abc import Iterator
 
 import pytest
 from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, GroupSyncWrite, PacketHandler, PortHandler
@@ -15,7 +16,10 @@ from armctl.sim.pty_server import PtyServer
 pytestmark = pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs a POSIX pty")
 
 
-def test_paced_statuses_follow_the_wire_and_are_never_early() -> None:
+@pytest.fixture
+def paced() -> Iterator[tuple[PtyServer, PortHandler]]:
+    """Three servos (at ticks 100, 200, 300, Return Delay 0) served paced at 57,600 baud, the
+    server's timing hook on, and the SDK's own port on it."""
     chain = SimChain.from_servos([(1, "XL430-W250"), (2, "XL430-W250"), (3, "XL430-W250")],
                                  clock=WallClock(), positions=[100, 200, 300], baudrate=57600)
     for servo in chain.servos:
@@ -26,17 +30,26 @@ def test_paced_statuses_follow_the_wire_and_are_never_early() -> None:
     thread.start()
     port = PortHandler(server.path)
     assert port.openPort() and port.setBaudRate(57600)
-    ph = PacketHandler(2.0)
     try:
-        group = GroupSyncRead(port, ph, 132, 4)
-        for sid in (1, 2, 3):
-            group.addParam(sid)
-        assert group.txRxPacket() == COMM_SUCCESS
-        assert [group.getData(sid, 132, 4) for sid in (1, 2, 3)] == [100, 200, 300]
+        yield server, port
     finally:
         port.closePort()
         server.stop()
         thread.join(timeout=2)
+
+
+def sync_read(port: PortHandler) -> GroupSyncRead:
+    group = GroupSyncRead(port, PacketHandler(2.0), 132, 4)
+    for sid in (1, 2, 3):
+        group.addParam(sid)
+    return group
+
+
+def test_paced_statuses_follow_the_wire_and_are_never_early(paced) -> None:
+    server, port = paced
+    group = sync_read(port)
+    assert group.txRxPacket() == COMM_SUCCESS
+    assert [group.getData(sid, 132, 4) for sid in (1, 2, 3)] == [100, 200, 300]
     ins = [e for e in server.trace if e[0] == "in"]
     outs = [e for e in server.trace if e[0] == "out"]
     assert len(ins) == 1 and len(outs) == 3
@@ -48,33 +61,15 @@ def test_paced_statuses_follow_the_wire_and_are_never_early() -> None:
     assert all(written >= due for _, due, written in outs)
 
 
-def test_a_sync_write_and_the_sync_read_after_it_share_one_half_duplex_line() -> None:
+def test_a_sync_write_and_the_sync_read_after_it_share_one_half_duplex_line(paced) -> None:
     """Written back to back, the sync read waits for the sync write's bytes: the line carries
     one packet at a time, host to servos and servos to host alike (RS-485 is half duplex)."""
-    chain = SimChain.from_servos([(1, "XL430-W250"), (2, "XL430-W250"), (3, "XL430-W250")],
-                                 clock=WallClock(), positions=[100, 200, 300], baudrate=57600)
-    for servo in chain.servos:
-        servo.set_value("Return Delay Time", 0)
-    server = PtyServer(chain, pace=True)
-    server.trace = []
-    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_s": 0.01}, daemon=True)
-    thread.start()
-    port = PortHandler(server.path)
-    assert port.openPort() and port.setBaudRate(57600)
-    ph = PacketHandler(2.0)
-    try:
-        write = GroupSyncWrite(port, ph, 116, 4)
-        for sid in (1, 2, 3):
-            write.addParam(sid, [0, 8, 0, 0])
-        read = GroupSyncRead(port, ph, 132, 4)
-        for sid in (1, 2, 3):
-            read.addParam(sid)
-        assert write.txPacket() == COMM_SUCCESS
-        assert read.txRxPacket() == COMM_SUCCESS
-    finally:
-        port.closePort()
-        server.stop()
-        thread.join(timeout=2)
+    server, port = paced
+    write = GroupSyncWrite(port, PacketHandler(2.0), 116, 4)
+    for sid in (1, 2, 3):
+        write.addParam(sid, [0, 8, 0, 0])
+    assert write.txPacket() == COMM_SUCCESS
+    assert sync_read(port).txRxPacket() == COMM_SUCCESS
     ins = [e for e in server.trace if e[0] == "in"]
     outs = [e for e in server.trace if e[0] == "out"]
     byte_s = 10 / 57600
