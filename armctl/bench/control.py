@@ -3,6 +3,8 @@
 1. **Cycle cost.** The packaged 3-link arm with its three posts plus a desk (4 obstacles), IK
    `dls` with `constraint` avoidance, on the simulated servos through dynamixel-sdk. A cycle is
    read (sync read, decode) → IK step → limits → clearance guard → write (encode, sync write).
+   The IK, limits and guard run between the sync read's instruction and its statuses (on a bus
+   they overlap the wire), the rest after them; the sum is the host's work either way.
    The time spent inside the simulated servos is measured and subtracted (on hardware that time
    is the servos', not the host's), so what is left is the host's share; it is set against the
    wire time of the cycle's bytes at 1 and 4 Mbaud. The targets sweep a circle through the
@@ -30,6 +32,9 @@ from typing import Any
 import numpy as np
 
 BITS_PER_BYTE = 10
+# control.realtime_priority of the paced runs: the loop under SCHED_FIFO where the system allows
+# it, as a 1 kHz loop is meant to run (the paced server asks for its own, higher, priority).
+PACED_PRIORITY = 10
 BAUDS = (1_000_000, 4_000_000)
 DESK = {"point": [0.0, -0.23], "normal": [0.0, 1.0]}
 
@@ -285,9 +290,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="length of the paced teleop run (default 3 s)")
     p.add_argument("--presses", type=int, default=10_000,
                    help="random key presses (default 10000)")
-    p.add_argument("--paced-rate", type=float, default=1000.0, metavar="HZ",
-                   help="control.rate_hz for the run on `sim serve --pace` at 1 Mbaud "
-                   "(default 1000; 0 skips it)")
+    p.add_argument("--paced-rate", type=float, nargs="+", default=[1000.0, 900.0], metavar="HZ",
+                   help="control.rate_hz for the runs on `sim serve --pace` at 1 Mbaud (default "
+                   "1000, the issue's goal, and 900, a rate the pty's turn-arounds leave room "
+                   "for; the breakdown is of the first; 0 skips them)")
+    p.add_argument("--paced-priority", type=int, default=PACED_PRIORITY, metavar="N",
+                   help="control.realtime_priority of that run (SCHED_FIFO where allowed; "
+                   f"default {PACED_PRIORITY}, 0: the normal scheduling)")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.set_defaults(func=cmd_bench_control)
 
@@ -297,15 +306,23 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
 
     if args.cycles < 10 or not 0 < args.seconds < math.inf or args.presses < 1:
         raise InputError("--cycles must be >= 10, --seconds finite and > 0 and --presses >= 1")
+    if not 0 <= args.paced_priority <= 99:
+        raise InputError("--paced-priority must be 0..99")
+    if any(not (math.isfinite(r) and r >= 0) for r in args.paced_rate):
+        raise InputError("--paced-rate must be finite and >= 0 (0 skips the paced runs)")
+    paced_rates = [r for r in args.paced_rate if r > 0]
     cost = cycle_cost(args.cycles)
     rates = teleop_rates(args.seconds)
     terminal = teleop_terminal(args.seconds)
     keys = random_keys(args.presses)
-    paced = paced_bus(args.seconds, args.paced_rate) if args.paced_rate > 0 else None
-    stages = paced_stages(args.seconds, args.paced_rate) if args.paced_rate > 0 else None
+    runs = [paced_bus(args.seconds, r, priority=args.paced_priority) for r in paced_rates]
+    paced = runs[0] if runs else None
+    stages = (paced_stages(args.seconds, paced_rates[0], priority=args.paced_priority)
+              if paced_rates else None)
     if args.json:
         print(json.dumps({"cycle": cost, "teleop": rates, "teleop_terminal": terminal,
-                          "random_keys": keys, "paced_bus": paced, "paced_stages": stages},
+                          "random_keys": keys, "paced_bus": paced, "paced_bus_runs": runs,
+                          "paced_stages": stages},
                          indent=2))
         return 0
     print(f"control cycle ({cost['scene']}, {cost['cycles']} cycles, simulated servos "
@@ -340,16 +357,15 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
           f"{keys['goals_outside_limits']} goals outside limits, min clearance "
           f"{keys['min_clearance_mm']:.1f} mm (margin {keys['margin_mm']:.0f}), "
           f"crash: {keys['crash'] or 'none'}, clean exit: {'yes' if keys['clean_exit'] else 'NO'}")
-    if paced is None:
-        pass
-    elif "error" in paced:
-        print(f"paced bus: not measured ({paced['error'].strip()})")
-    else:
-        print(f"paced bus (sim serve --pace, {paced['baud'] // 1000} kbaud, Return Delay 0, "
-              f"rate_hz {paced['rate_hz']:g}): {paced['achieved_hz']:.0f} cycles/s, "
-              f"{paced['share_of_limit'] * 100:.0f}% of the bus's {paced['bus_limit_hz']:.0f}; "
-              f"{paced['overruns']} overruns in {paced['cycles']} cycles (load average "
-              f"{paced['load_avg']:.1f})")
+    for run in runs:
+        if "error" in run:
+            print(f"paced bus: not measured ({run['error'].strip()})")
+            continue
+        print(f"paced bus (sim serve --pace, {run['baud'] // 1000} kbaud, Return Delay 0, "
+              f"rate_hz {run['rate_hz']:g}): {run['achieved_hz']:.0f} cycles/s, "
+              f"{run['share_of_limit'] * 100:.0f}% of the bus's {run['bus_limit_hz']:.0f}; "
+              f"{run['overruns']} overruns in {run['cycles']} cycles (load average "
+              f"{run['load_avg']:.1f}; {_scheduling(run)})")
     if stages is None:
         pass
     elif "error" in stages:
@@ -361,12 +377,21 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
               f"{stages['period_us_mean']:.0f}")
         print("    " + ", ".join(f"{name.replace('_', ' ')} {stages[name + '_us_median']:.0f} / "
                                  f"{stages[name + '_us_mean']:.0f}" for name in STAGES))
-        print("    (bus: line busy + wire; the rest is the host's: wake-ups, compute, bookkeeping)")
+        print("    (bus: line busy + wire; the rest is the host's: wake-ups, the checks and "
+              "encoding after the last status, bookkeeping; the IK runs during the wire)")
     return 0
 
 
+def _scheduling(paced: dict[str, Any]) -> str:
+    if paced["realtime"]:
+        return f"loop under SCHED_FIFO {paced['priority']}"
+    if paced["priority"]:
+        return "SCHED_FIFO not allowed here: the normal scheduling"
+    return "the normal scheduling"
+
+
 def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
-              baudrate: int = 1_000_000) -> dict[str, Any]:
+              baudrate: int = 1_000_000, priority: int = 0) -> dict[str, Any]:
     """The loop on `armctl sim serve --pace` (bytes take as long as on the wire, Return Delay
     0) over its pty, at ``rate_hz``: the rate achieved and the overruns against the bus's
     theoretical limit (one sync write and one sync read of 3 servos a cycle, 10 bits a byte).
@@ -391,7 +416,8 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
                                        and server.stderr else ""))[-300:]}
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
         try:
-            cycles, elapsed, overruns = _paced_on(config, match[1], baudrate, rate_hz, seconds)
+            cycles, elapsed, overruns, realtime = _paced_on(config, match[1], baudrate, rate_hz,
+                                                            seconds, priority=priority)
         except ArmctlError as exc:  # a pty server starved of CPU misses its statuses
             return {"error": str(exc)}
     finally:
@@ -406,13 +432,15 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
     achieved = cycles / elapsed
     return {"rate_hz": rate_hz, "baud": baudrate, "cycles": cycles, "achieved_hz": achieved,
             "bus_limit_hz": limit, "share_of_limit": achieved / limit, "overruns": overruns,
-            "load_avg": load}
+            "load_avg": load, "priority": priority, "realtime": realtime}
 
 
 def _paced_on(config: Any, port: str, baudrate: int, rate_hz: float, seconds: float,
-              before_cycle: Callable[[Any], None] | None = None) -> tuple[int, float, int]:
+              before_cycle: Callable[[Any], None] | None = None,
+              priority: int = 0) -> tuple[int, float, int, bool]:
     """`_paced_run` of ``config`` on ``port`` at ``baudrate`` and ``rate_hz``, with the nominal
-    calibration and a 1 ms latency timer (what a tuned USB adapter has)."""
+    calibration, a 1 ms latency timer (what a tuned USB adapter has) and
+    ``control.realtime_priority`` ``priority``."""
     import tempfile
     from pathlib import Path
 
@@ -425,14 +453,17 @@ def _paced_on(config: Any, port: str, baudrate: int, rate_hz: float, seconds: fl
         paced = replace(config, calibration=calib,
                         bus=replace(config.bus, port=port, baudrate=baudrate,
                                     latency_timer_ms=1.0, timeout_ms=20.0),
-                        control=replace(config.control, rate_hz=rate_hz))
+                        control=replace(config.control, rate_hz=rate_hz,
+                                        realtime_priority=priority))
         return _paced_run(paced, seconds, before_cycle)
 
 
 def _paced_run(config: Any, seconds: float,
-               before_cycle: Callable[[Any], None] | None = None) -> tuple[int, float, int]:
-    """Cycles run, wall seconds and overruns of a session on `config` sweeping a circle;
-    ``before_cycle(ctl)`` is called before each measured cycle."""
+               before_cycle: Callable[[Any], None] | None = None
+               ) -> tuple[int, float, int, bool]:
+    """Cycles run, wall seconds and overruns of a session on `config` sweeping a circle, and
+    whether the loop ran under SCHED_FIFO; ``before_cycle(ctl)`` is called before each measured
+    cycle."""
     from armctl.control.session import session
     from armctl.errors import SafetyStop
     from armctl.kinematics.targets import Target
@@ -454,7 +485,8 @@ def _paced_run(config: Any, seconds: float,
                 before_cycle(ctl)
             ctl.cycle()
             k += 1
-        return k, time.monotonic() - start, ctl.stats().overruns - before
+        stats = ctl.stats()
+        return k, time.monotonic() - start, stats.overruns - before, stats.realtime
 
 
 def _traced_server(conn: Any, servos: list[tuple[int, str]], baudrate: int) -> None:
@@ -487,7 +519,7 @@ STAGES = ("server_hears", "line_busy", "wire", "server_late", "client_wakes", "h
 
 
 def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
-                 baudrate: int = 1_000_000) -> dict[str, Any]:
+                 baudrate: int = 1_000_000, priority: int = 0) -> dict[str, Any]:
     """Where one cycle's time goes on the paced pty server (median µs per cycle), from the
     server's timing hook and the client's port writes and reads on one monotonic clock:
 
@@ -496,7 +528,9 @@ def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
     - ``wire``: instruction and the three statuses at 10 bits a byte (bus time);
     - ``server_late``: the last status due -> written (the server's wake-up);
     - ``client_wakes``: the last status written -> the client has read it;
-    - ``host``: that read -> the sync write written (decode, IK, motion, guard, encode);
+    - ``host``: that read -> the sync write written (the last status decoded, the alerts and
+      the range checked, the goals encoded; the IK, the motion and the guard ran while the
+      statuses were on the wire, between the instruction and the first status read);
     - ``after_write``: the sync write -> the next sync read instruction (log, rate keeping).
 
     The stages of a cycle add up to its period; only ``line_busy`` and ``wire`` are the bus's.
@@ -540,7 +574,8 @@ def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
             marks.append((len(writes), len(reads)))
 
         try:
-            cycles, elapsed, _ = _paced_on(config, path, baudrate, rate_hz, seconds, mark)
+            cycles, elapsed, _, _ = _paced_on(config, path, baudrate, rate_hz, seconds, mark,
+                                              priority)
         except ArmctlError as exc:
             return {"error": str(exc)}
     finally:

@@ -2,7 +2,9 @@
 
 Every cycle at ``control.rate_hz``:
 
-1. read the present positions (one GroupSyncRead); a joint outside its calibrated range stops;
+1. read the present positions (one GroupSyncRead); a joint outside its calibrated range stops.
+   The read's instruction goes out first and its statuses are collected (and checked) after
+   steps 2 and 3, which need none of them: on a bus the host computes while they travel;
 2. take one IK step toward the current targets with the configured avoidance. The step starts
    from the last *command*, not the reading: the command is the smooth reference the servos track
    a few ticks behind, and stepping from it keeps servo lag and encoder noise out of the IK;
@@ -100,6 +102,8 @@ class Joints(Protocol):
     def request_positions(self) -> None: ...
     def collect_positions(self) -> np.ndarray: ...
     def write_goals(self, q: np.ndarray) -> np.ndarray: ...
+    def prepare_goals(self, q: np.ndarray) -> np.ndarray: ...
+    def send_goals(self) -> None: ...
     def enable(self) -> np.ndarray: ...
     def disable(self) -> None: ...
     def set_profile(self, max_speed: float, max_accel: float) -> None: ...
@@ -228,6 +232,7 @@ class Controller:
         watchdog_s: float | None = 0.5,
         planner: Planner | None = None,
         plan_time_limit_s: float | None = PLAN_TIME_LIMIT_S,
+        priority: int = 0,
     ) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise InputError(f"control.rate_hz: must be > 0, got {rate_hz}")
@@ -259,7 +264,7 @@ class Controller:
         self._lookahead = Shaper(self.limits, self.period, self.lower, self.upper)
         self._tried: np.ndarray | None = None
         self._blended: np.ndarray | None = None
-        self._pacer = Pacer(self.clock, self.period)
+        self._pacer = Pacer(self.clock, self.period, priority=priority)
         self.targets: tuple[Target, ...] = ()
         self.joint_path: list[np.ndarray] = []  # planner waypoints being followed, next first
         self.holding = True
@@ -363,16 +368,18 @@ class Controller:
         t_sent = time.perf_counter()
         try:
             step, clearance, refused, t_ik, t_shape = self._command(t_sent)
+            t_guard = time.perf_counter()
+            sent = np.asarray(joints.prepare_goals(step.q), dtype=float)  # clamped, encoded
         except BaseException:
             # The statuses are read, not left on the port for the exit path's exchanges.
             with contextlib.suppress(ArmctlError):
                 joints.collect_positions()
             raise
-        t_guard = time.perf_counter()
+        t_prepared = time.perf_counter()
         q = np.asarray(joints.collect_positions(), dtype=float)
         check_in_range(q, self.lower, self.upper, self.arm.names)
         t_read = time.perf_counter()
-        sent = np.asarray(joints.write_goals(step.q), dtype=float)
+        joints.send_goals()
         t_write = time.perf_counter()
         # The reference stays continuous: the servos get it rounded to ticks, but a slow start
         # (less than a tick per cycle) must still accelerate instead of rounding to nothing.
@@ -381,8 +388,9 @@ class Controller:
         error, orientation_error, tip = tip_errors(self.arm, q, self.targets)
         present_clearance = self._clearance(q) if self._clearance is not None else math.inf
         done = time.perf_counter()
-        timing = CycleTiming((t_sent - started) + (t_read - t_guard), t_ik - t_sent,
-                             t_shape - t_ik, t_guard - t_shape, t_write - t_read)
+        timing = CycleTiming((t_sent - started) + (t_read - t_prepared), t_ik - t_sent,
+                             t_shape - t_ik, t_guard - t_shape,
+                             (t_prepared - t_guard) + (t_write - t_read))
         cyc = Cycle(self.cycles, t, q, sent, tip, error, clearance, present_clearance,
                     max(abs(v) for v in self.velocity.tolist()), done - started, timing,
                     orientation_error)
@@ -566,7 +574,9 @@ class Controller:
             self._planner.submit(problem, self.plan_time_limit_s)
 
     def close(self) -> None:
-        """Stop the planner's worker (a plan still running is abandoned)."""
+        """Stop the planner's worker (a plan still running is abandoned) and give the thread
+        its normal scheduling back."""
+        self._pacer.stop()
         self._planner.close()
 
     def plan_to(self, targets: Sequence[Target], tolerance: float) -> bool:
