@@ -27,13 +27,20 @@ TWO_PI = 2.0 * math.pi
 NO_REFCOUNT = {"_nrt": False}
 
 
+def into_the_iteration(expr, caller, callee) -> bool:
+    """numba's inline cost model (njit(inline=...)): inline into the IK iteration's `propose`
+    only, where a call with its half-dozen array arguments costs ~30 % of an iteration on a
+    3-link arm, and call it everywhere else, where inlining would only add compile time."""
+    return caller.func_id.func_name == "propose"
+
+
 @njit
 def wrap(a: float) -> float:
     """An angle difference brought into [-π, π), so an orientation error turns the short way."""
     return (a + math.pi) % TWO_PI - math.pi
 
 
-@njit(**NO_REFCOUNT)
+@njit(inline=into_the_iteration, **NO_REFCOUNT)
 def forward(parents, lengths, bx, by, q, starts, tips, angles):
     """One pass, parents first: θ_i = θ_parent + q_i, start_i = tip_parent (the base for a
     root), tip_i = start_i + L_i·(cos θ_i, sin θ_i)."""
@@ -65,7 +72,7 @@ def pose(parents, lengths, base, q):
     return starts, tips
 
 
-@njit(**NO_REFCOUNT)
+@njit(inline=into_the_iteration, **NO_REFCOUNT)
 def point_rows(parents, starts, link, px, py, jac, r):
     """Rows r, r+1 of jac: ∂p/∂θ_j = ẑ × (p − p_j) for a point p on `link` and every joint j
     on its chain (Buss 2004, eq. 2, planar case), zero for the other joints."""
@@ -79,7 +86,7 @@ def point_rows(parents, starts, link, px, py, jac, r):
         j = parents[j]
 
 
-@njit(**NO_REFCOUNT)
+@njit(inline=into_the_iteration, **NO_REFCOUNT)
 def angle_row(parents, link, jac, r):
     """Row r of jac: ∂θ_link/∂q_j, 1 for every joint on the link's chain, else 0."""
     for j in range(jac.shape[1]):

@@ -24,12 +24,11 @@ def lone_tip_problems(seed: int, count: int) -> list[Problem]:
     out = []
     for k in range(count):
         n = int(rng.integers(1, 9))
-        links = []
-        for i in range(n):
-            parent = int(rng.integers(-1, i)) if rng.random() < 0.3 else i - 1
-            lim = (-math.inf, math.inf) if rng.random() < 0.4 else (-2.0, 2.0)
-            links.append(Link(f"l{i}", float(rng.uniform(0.03, 0.15)), parent, *lim))
-        arm = Arm(tuple(links), (float(rng.uniform(-0.1, 0.1)), 0.02))
+        parents = [int(rng.integers(-1, i)) if i and rng.random() < 0.3 else i - 1
+                   for i in range(n)]
+        limits = [(-2.0, 2.0) if rng.random() < 0.6 else (-math.inf, math.inf) for _ in parents]
+        arm = Arm(tuple(Link(f"l{i}", float(rng.uniform(0.03, 0.15)), p, *limits[i])
+                        for i, p in enumerate(parents)), (float(rng.uniform(-0.1, 0.1)), 0.02))
         link = int(rng.integers(0, n))
         goal = forward(arm, rng.uniform(-2.0, 2.0, n)).tips[link] * (1.6 if k % 3 == 0 else 1.0)
         start = tuple(float(a) for a in np.clip(rng.uniform(-1.5, 1.5, n), arm.lower, arm.upper))
