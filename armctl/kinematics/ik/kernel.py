@@ -1,6 +1,7 @@
 """Compiled solves on the one iteration of `ik.step`: a single solve with the swung-start retry
-of `armctl.kinematics.solve.solve_free` (`kernel_solve`), and many tip targets at once
-(`kernel_solve_many`).
+of `armctl.kinematics.solve.solve_free` (`kernel_solve`), the same for one position target with
+its packing done in numba (`_solve_tip`, what `solve()` calls for a lone tip target), and many
+tip targets at once (`kernel_solve_many`).
 
 Nothing here iterates by itself: every solve is `step.run`, the loop of `step.propose`. The
 numpy loop (`ik.loop.iterate(compiled=False)`) is the oracle the tests compare it with, iterate
