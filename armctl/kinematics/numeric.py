@@ -301,9 +301,15 @@ def row_svd(w, u, s):
     and pinv's cutoff and sdls's per-σ clamps see the right values. Cost O(n·m²) a sweep,
     no n×n array; nothing allocated."""
     m, n = w.shape
+    total = 0.0  # ‖A‖_F², which the rotations keep
     for i in range(m):
         for j in range(m):
             u[i, j] = 1.0 if i == j else 0.0
+        for j in range(n):
+            total += w[i, j] * w[i, j]
+    # a row left at rounding level (the m − n rows of a tall matrix, a rank deficiency) is zero:
+    # its direction is noise that no rotation would make orthogonal, sweep after sweep
+    zero = JACOBI_TOL * JACOBI_TOL * total
     for _ in range(JACOBI_SWEEPS):
         rotated = False
         for p in range(m - 1):
@@ -317,7 +323,8 @@ def row_svd(w, u, s):
                     a += wp * wp
                     b += wq * wq
                     g += wp * wq
-                if g == 0.0 or abs(g) <= JACOBI_TOL * math.sqrt(a) * math.sqrt(b):
+                if (a <= zero or b <= zero or g == 0.0
+                        or abs(g) <= JACOBI_TOL * math.sqrt(a) * math.sqrt(b)):
                     continue
                 rotated = True
                 # the 2×2 symmetric Schur decomposition of [[a, g], [g, b]] (GVL sec. 8.5.2)
