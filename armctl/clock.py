@@ -79,17 +79,20 @@ def realtime_scheduling(priority: int) -> Callable[[], None] | None:
     fifo = getattr(os, "SCHED_FIFO", None)
     if not priority or fifo is None or not sys.platform.startswith("linux"):
         return None
+    import threading
+
+    tid = threading.get_native_id()  # the calling thread: restored as it, from any thread
     try:
-        old_policy = os.sched_getscheduler(0)
-        old_param = os.sched_getparam(0)
-        os.sched_setscheduler(0, fifo | os.SCHED_RESET_ON_FORK, os.sched_param(int(priority)))
+        old_policy = os.sched_getscheduler(tid)
+        old_param = os.sched_getparam(tid)
+        os.sched_setscheduler(tid, fifo | os.SCHED_RESET_ON_FORK, os.sched_param(int(priority)))
     except (OSError, AttributeError):
         return None
 
     def restore() -> None:
         try:
-            os.sched_setscheduler(0, old_policy, old_param)
-        except OSError:
+            os.sched_setscheduler(tid, old_policy, old_param)
+        except OSError:  # the thread has ended
             pass
 
     return restore

@@ -10,8 +10,10 @@ is read with the TCGETS2 ioctl on Linux; elsewhere from the termios speed code).
 With ``pace=True`` the bytes take as long as on a wire: an instruction is heard 10 bit times per
 byte after it was written, each status packet starts its servo's Return Delay Time after the
 instruction (or the status before it) ended and is handed over when its last byte would have
-arrived. Without pacing the status packets come as soon as computed (plus the return delay), so a
-loop on the pty runs faster than the real bus would allow.
+arrived. A broadcast that no servo answers (a sync write) is acted on when its last byte would
+have arrived, as real servos do, and the server listens meanwhile. Without pacing the status
+packets come as soon as computed (plus the return delay), so a loop on the pty runs faster than
+the real bus would allow.
 """
 
 from __future__ import annotations
@@ -27,8 +29,9 @@ import time
 import tty
 
 from armctl.clock import realtime_scheduling, tight_timer_slack
-from armctl.sim.chain import SimChain
+from armctl.sim.chain import SimChain, StatusReply
 from armctl.sim.clock import SimClock
+from armctl.sim.protocol import BROADCAST_ID, HEADER, Instruction
 
 # termios speed code -> bit/s, for the rates a Dynamixel bus uses (fallback without TCGETS2).
 _TERMIOS_BAUD = {
@@ -46,6 +49,19 @@ _OSPEED_OFFSET = 40
 # processor of its own, and a stand-in that waits for a busy machine's cores hands its statuses
 # over late (the client's loop, at `control.realtime_priority`, should not outrank it).
 PACE_PRIORITY = 20
+
+
+# Broadcast instructions no servo answers (e-manual Protocol 2.0: a broadcast gets a status only
+# for PING and the reads).
+_UNANSWERED = frozenset({Instruction.WRITE, Instruction.REG_WRITE, Instruction.ACTION,
+                         Instruction.SYNC_WRITE, Instruction.BULK_WRITE})
+
+
+def _unanswered(data: bytes) -> bool:
+    """Whether ``data`` is exactly one Protocol 2.0 broadcast packet that no servo answers."""
+    if len(data) < 10 or data[:4] != HEADER or data[4] != BROADCAST_ID:
+        return False
+    return len(data) == 7 + (data[5] | (data[6] << 8)) and data[7] in _UNANSWERED
 
 
 def _sleep_until(deadline: float) -> None:
@@ -80,6 +96,8 @@ class PtyServer:
         self._stop = threading.Event()
         self._serving = False
         self._line_free_at = 0.0  # paced: when the last byte put on the "wire" has arrived
+        # paced: a packet no servo answers, run when its last byte is in (data, baud, at)
+        self._deferred: tuple[bytes, int | None, float] | None = None
         self.packets_out = 0
         self.realtime = False  # paced and serving under SCHED_FIFO (`realtime_scheduling`)
         # A timing hook (`armctl bench control`): set to a list and each packet read appends
@@ -100,8 +118,13 @@ class PtyServer:
         self.realtime = restore is not None
         try:
             while not self._stop.is_set():
-                ready, _, _ = select.select([self._master], [], [], poll_s)
+                wait = poll_s
+                if self._deferred is not None:
+                    wait = max(0.0, self._deferred[2] - time.perf_counter())
+                ready, _, _ = select.select([self._master], [], [], wait)
                 if not ready:
+                    if self._deferred is not None and time.perf_counter() >= self._deferred[2]:
+                        self._run_deferred()
                     continue
                 try:
                     data = os.read(self._master, 4096)
@@ -113,6 +136,8 @@ class PtyServer:
                 if data:
                     self._answer(data, time.perf_counter())
         finally:
+            if self._deferred is not None:
+                self._run_deferred()
             self._serving = False
             if restore is not None:
                 restore()
@@ -121,16 +146,38 @@ class PtyServer:
     def _answer(self, data: bytes, received: float) -> None:
         baudrate = self.client_baudrate()
         byte_s = 10.0 / baudrate if (self.pace and baudrate) else 0.0
-        with self.lock:
-            replies = self.chain.handle(data, baudrate=baudrate)
         # The instruction's last byte is in; it could not start before the line was free (a
         # sync write followed at once by a sync read queues behind it, as on a wire).
         start = max(received, self._line_free_at)
         t = start + len(data) * byte_s
         self._line_free_at = t
+        if self.trace is not None:
+            self.trace.append(("in", received, start))
+        if self._deferred is not None:  # the packet before this one, first
+            self._run_deferred()
+        if self.pace and self.chain.protocol == 2.0 and _unanswered(data):
+            # Nothing to answer: the servos act on it when its last byte would have arrived,
+            # as real ones do, and meanwhile the server listens. Run now, its ~0.1 ms of
+            # simulated physics would keep a sync read sent right after it unread, and that
+            # read's wire time (counted from when it is read) would start late.
+            self._deferred = (data, baudrate, t)
+            return
+        with self.lock:
+            replies = self.chain.handle(data, baudrate=baudrate)
+        self._deliver(replies, t, byte_s)
+
+    def _run_deferred(self) -> None:
+        assert self._deferred is not None
+        data, baudrate, _ = self._deferred
+        self._deferred = None
+        with self.lock:
+            replies = self.chain.handle(data, baudrate=baudrate)
+        byte_s = 10.0 / baudrate if baudrate else 0.0
+        self._deliver(replies, self._line_free_at, byte_s)  # none are due: never before the line
+
+    def _deliver(self, replies: list[StatusReply], t: float, byte_s: float) -> None:
+        """Write each status when its last byte would have arrived (paced), from ``t`` on."""
         trace = self.trace
-        if trace is not None:
-            trace.append(("in", received, start))
         for reply in replies:
             t += reply.delay_s + len(reply.data) * byte_s
             self._line_free_at = t

@@ -138,3 +138,28 @@ def test_no_priority_and_simulated_time_keep_the_normal_scheduling() -> None:
     pacer = Pacer(StepClock(), 1.0, priority=10)  # simulated time: nothing to be late for
     pacer.start()
     assert not pacer.stats().realtime
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SCHED_FIFO is Linux's here")
+def test_stop_from_another_thread_gives_the_loop_thread_its_policy_back() -> None:
+    import os
+
+    pacer = Pacer(WallClock(), 0.001, priority=10)
+    started, stopped = threading.Event(), threading.Event()
+    seen: list[int] = []
+
+    def loop_thread() -> None:
+        pacer.start()
+        started.set()
+        stopped.wait(10)
+        seen.append(os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK)
+
+    thread = threading.Thread(target=loop_thread)
+    thread.start()
+    started.wait(10)
+    mine = os.sched_getscheduler(0)
+    pacer.stop()  # say, a session closed by the thread that opened it
+    stopped.set()
+    thread.join()
+    assert seen == [os.SCHED_OTHER]
+    assert os.sched_getscheduler(0) == mine  # the stopping thread's own policy is untouched

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 from collections.abc import Iterator
 
 import pytest
@@ -84,3 +85,33 @@ def test_a_sync_write_and_the_sync_read_after_it_share_one_half_duplex_line(pace
     expected = [read_start + (17 + 15 * k) * byte_s for k in (1, 2, 3)]
     assert [due for _, due, _ in outs] == pytest.approx(expected, abs=1e-9)
     assert all(written >= due for _, due, written in outs)
+
+
+def test_a_sync_write_is_acted_on_when_its_last_byte_would_have_arrived() -> None:
+    """At 9,600 baud a 3-servo sync write lasts 30 ms on the wire: the servos take the new goal
+    then, as real ones do, not when the server happens to read the bytes."""
+    chain = SimChain.from_servos([(1, "XL430-W250"), (2, "XL430-W250"), (3, "XL430-W250")],
+                                 clock=WallClock(), baudrate=9600)
+    server = PtyServer(chain, pace=True)
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_s": 0.01}, daemon=True)
+    thread.start()
+    port = PortHandler(server.path)
+    assert port.openPort() and port.setBaudRate(9600)
+    try:
+        write = GroupSyncWrite(port, PacketHandler(2.0), 116, 4)
+        for sid in (1, 2, 3):
+            write.addParam(sid, [0, 12, 0, 0])  # 3072
+        written = time.perf_counter()
+        assert write.txPacket() == COMM_SUCCESS
+        due = written + 29 * 10 / 9600
+        seen = []
+        while time.perf_counter() < due + 2.0 and not seen:
+            with server.lock:
+                if chain.servo(3).goal_ticks == 3072:
+                    seen.append(time.perf_counter())
+            time.sleep(0.001)
+    finally:
+        port.closePort()
+        server.stop()
+        thread.join(timeout=2)
+    assert seen and seen[0] >= due
