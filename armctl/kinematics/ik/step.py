@@ -135,16 +135,17 @@ def task_rows(tgt):
 
 
 def work_size(n: int, m: int) -> tuple[int, int]:
-    """The shape of the scratch for n joints and m task rows (`views` lays it out): 10m + 24
+    """The shape of the scratch for n joints and m task rows (`views` lays it out): 11m + 27
     rows of max(n, m, N_STATE) floats, O(n·m)."""
-    return 10 * m + 24, max(n, m, N_STATE)
+    return 11 * m + 27, max(n, m, N_STATE)
 
 
 work_size_jit = njit(work_size)
 
 
 # rows of the scratch (`views`): starts and tips are 2×n blocks, the rest one row each, then
-# the Jacobian (m rows), JJᵀ + λ²I (m rows) and `_priority`'s 8m + 5 rows. R_STATE holds `run`'s
+# the Jacobian (m rows), JJᵀ + λ²I (m rows), `_priority`'s 8m + 5 rows and the SVD's m + 3
+# (`svd_methods`: its working copy of J and the singular values). R_STATE holds `run`'s
 # state, R_SEED, R_RETRY, R_KEEP the swung retry's start, iterate and first path row
 # (`kernel._solve_one`) and R_Q0 the start of `kernel._solve_tip`, so that none allocates.
 (R_STARTS, R_TIPS, R_ANGLES, R_DQ, R_QTRY, R_FREE, R_TAKEN, R_E, R_EC, R_E0, R_Y,
@@ -171,8 +172,9 @@ def views(ws, n, m):
     order = ws[R_ORDER, :m]  # task rows, the held targets' first
     jac = ws[R_JAC:R_JAC + m, :n]
     a = ws[R_JAC + m:R_JAC + 2 * m, :m]
-    pw = ws[R_JAC + 2 * m:, :]  # `_priority`'s scratch: 8m + 5 rows
-    return starts, tips, angles, jac, e, ec, e0, a, y, dq, q_try, free, taken, order, pw
+    pw = ws[R_JAC + 2 * m:R_JAC + 10 * m + 5, :]  # `_priority`'s scratch: 8m + 5 rows
+    sw = ws[R_JAC + 10 * m + 5:, :]  # pinv's and sdls's: m + 3 rows
+    return starts, tips, angles, jac, e, ec, e0, a, y, dq, q_try, free, taken, order, pw, sw
 
 
 @njit(inline="always")
@@ -267,13 +269,13 @@ def _row_kinds(tgt, kinds):
 
 
 @njit(inline="always")
-def _method(method, jac, free, e, lam, alpha, a, y, dq):
+def _method(method, jac, free, e, lam, alpha, a, y, dq, sw):
     """dq = Jᵀ(JJᵀ+λ²I)⁻¹e (dls, Buss 2004 eq. 11) or α Jᵀe (transpose, eqs. 6–7, Buss's α
     when alpha is NaN), over the free columns; pinv and sdls (`svd_methods`, with alpha as
-    sdls's γ_max and y as its row kinds)."""
+    sdls's γ_max, y as its row kinds and sw as the SVD's scratch)."""
     m, n = jac.shape
     if method >= 2:
-        svd_methods.svd_step(method, jac, free, e, alpha, a, y, dq)
+        svd_methods.svd_step(method, jac, free, e, alpha, a, y, dq, sw)
         return
     if method == 0 and m == 2:  # one position target: the 2×2 system in closed form
         a11 = lam * lam
@@ -364,7 +366,7 @@ def _sym_eig(g, u, m):
 
 
 @njit(**NO_REFCOUNT)
-def _priority(method, jac, free, ec, lam, alpha, a, y, dq, order, mh, pw):
+def _priority(method, jac, free, ec, lam, alpha, a, y, dq, order, mh, pw, sw):
     """The task-priority step, held rows primary (`methods.priority_step` is the oracle):
     Δθ = J_h⁺e_h + N·M(J_s N, e_s − J_s J_h⁺e_h), N = I − J_h⁺J_h, J_h⁺ = J_hᵀ(J_h J_hᵀ)⁺,
     with N never formed: J_s N = J_s − (J_s J_h⁺) J_h and N v = v − J_h⁺(J_h v), O(m·n).
@@ -445,7 +447,7 @@ def _priority(method, jac, free, ec, lam, alpha, a, y, dq, order, mh, pw):
             for i in range(mh):
                 s -= sp[r, i] * jh[i, c]
             jt[r, c] = s if abs(s) > noise else 0.0
-    _method(method, jt, free, rs, lam, alpha, a, y, dqs)
+    _method(method, jt, free, rs, lam, alpha, a, y, dqs, sw)
     for i in range(mh):
         s = 0.0
         for j in range(n):
@@ -464,7 +466,7 @@ def begin(parents, lengths, lower, upper, tgt, prm, q0, q, st, ws):
     ordered first; st gets λ and the costs. Returns the number of held rows."""
     n = q0.shape[0]
     m = task_rows(tgt)
-    starts, tips, angles, jac, e, ec, e0, a, y, dq, q_try, free, taken, order, pw = \
+    starts, tips, angles, jac, e, ec, e0, a, y, dq, q_try, free, taken, order, pw, sw = \
         views(ws, n, m)
     mh = 0
     held = 0
@@ -500,7 +502,7 @@ def propose(parents, lengths, lower, upper, tgt, prm, q, st, ws, mh, floor):
     descended (if not, `taken` is zero and the pose in ws is that of the last trial)."""
     n = q.shape[0]
     m = task_rows(tgt)
-    starts, tips, angles, jac, e, ec, e0, a, y, dq, q_try, free, taken, order, pw = \
+    starts, tips, angles, jac, e, ec, e0, a, y, dq, q_try, free, taken, order, pw, sw = \
         views(ws, n, m)
     method = svd_methods.method_code(prm, P_METHOD)
     tol = prm[P_TOL]
@@ -523,9 +525,9 @@ def propose(parents, lengths, lower, upper, tgt, prm, q, st, ws, mh, floor):
             free[j] = 1.0
         for _ in range(n + 1):
             if mh == 0:
-                _method(method, jac, free, ec, lam_try, alpha, a, y, dq)
+                _method(method, jac, free, ec, lam_try, alpha, a, y, dq, sw)
             else:
-                _priority(method, jac, free, ec, lam_try, alpha, a, y, dq, order, mh, pw)
+                _priority(method, jac, free, ec, lam_try, alpha, a, y, dq, order, mh, pw, sw)
             if not at_bound:
                 break
             newly = False
@@ -588,7 +590,7 @@ def settle(parents, lengths, tgt, prm, q, st, ws):
     or after a step filter moved the arm elsewhere."""
     n = q.shape[0]
     m = task_rows(tgt)
-    starts, tips, angles, jac, e, ec, e0, a, y, dq, q_try, free, taken, order, pw = \
+    starts, tips, angles, jac, e, ec, e0, a, y, dq, q_try, free, taken, order, pw, sw = \
         views(ws, n, m)
     forward(parents, lengths, prm[P_BASEX], prm[P_BASEY], q, starts, tips, angles)
     cost, worst, cost_h, _ = _error(tgt, tips, angles, e)

@@ -11,8 +11,9 @@ mean exactly what their numpy oracles in `ik.methods` mean:
   groups l (a position target's two rows, an orientation's one: `kinds`); the sum is clamped
   to γ_max again.
 
-The SVD's working copy of J (m×n) is allocated once per call (the step's scratch has no
-spare m×n block, and a module-level buffer would be shared by the batch's threads).
+The SVD's working copy of J (m×n) and its singular values live in the step's scratch (`sw`,
+the last m + 3 rows of `step.views`): the step is compiled without reference counting
+(`numeric.NO_REFCOUNT`) and allocates nothing.
 
 Compiled only when used: numba compiles every function a kernel can reach, even behind a
 runtime branch, and this module would add seconds to every cold first solve. So the choice is
@@ -27,7 +28,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import types
 from numba.extending import overload
 
@@ -51,31 +51,31 @@ def _method_code(prm, index):
     return lambda prm, index: float(prm[index])
 
 
-def svd_step(method, jac, free, e, gamma, u, kinds, dq):
+def svd_step(method, jac, free, e, gamma, u, kinds, dq, sw):
     """`_svd_step` for a float method code (see `method_code`); an int code has no SVD
     compiled in, so pinv or sdls with a writable parameter array is an error, not a guess."""
     if isinstance(method, int):
         raise ValueError(_WRITABLE)
-    _svd_step(int(method), jac, free, e, gamma, u, kinds, dq)
+    _svd_step(int(method), jac, free, e, gamma, u, kinds, dq, sw)
 
 
 _WRITABLE = "pinv and sdls need their read-only parameters from ik.step.pack_params"
 
 
 @overload(svd_step)
-def _svd_step_by_type(method, jac, free, e, gamma, u, kinds, dq):
+def _svd_step_by_type(method, jac, free, e, gamma, u, kinds, dq, sw):
     if isinstance(method, types.Integer):
-        def no_svd(method, jac, free, e, gamma, u, kinds, dq):
+        def no_svd(method, jac, free, e, gamma, u, kinds, dq, sw):
             raise ValueError(_WRITABLE)
         return no_svd
 
-    def with_svd(method, jac, free, e, gamma, u, kinds, dq):
-        _svd_step(int(method), jac, free, e, gamma, u, kinds, dq)
+    def with_svd(method, jac, free, e, gamma, u, kinds, dq, sw):
+        _svd_step(int(method), jac, free, e, gamma, u, kinds, dq, sw)
     return with_svd
 
 
 @njit
-def _svd_step(method, jac, free, e, gamma, u, kinds, dq):
+def _svd_step(method, jac, free, e, gamma, u, kinds, dq, sw):
     """dq = the pinv (method 2) or sdls (method 3) step for the error e, over the free columns
     of jac (free[j] == 0.0: column j counts as zero and dq[j] is 0).
 
@@ -86,8 +86,8 @@ def _svd_step(method, jac, free, e, gamma, u, kinds, dq):
         dq[j] = 0.0
     if m == 0 or n == 0:
         return
-    w = np.empty((m, n))
-    sv = np.empty((2, m))  # σ_i, then sdls's Σ_j |w_ij| ρ_j
+    w = sw[:m, :n]  # the working copy of J over the free columns
+    sv = sw[m:m + 2, :m]  # σ_i, then sdls's Σ_j |w_ij| ρ_j
     s = sv[0]
     for r in range(m):
         for j in range(n):
