@@ -178,7 +178,7 @@ def _prepare(problem: Problem) -> _Prepared:
     if not k.supports(settings):
         return _Prepared(q0, targets, settings, None, floor)
     n = problem.arm.n
-    fast = (k.solve_one_compiled(), k.arm_geometry(problem.arm), k.pack_targets(targets),
+    fast = (k.solve_one_compiled(settings), k.arm_geometry(problem.arm), k.pack_targets(targets),
             k.cached_params(problem.arm, settings), k.no_path(n),
             k.workspace_size(n, k.task_rows(targets)), k.STATUS_NAMES)
     return _Prepared(q0, targets, settings, fast, floor)

@@ -32,7 +32,8 @@ def lone_tip_problems(seed: int, count: int) -> list[Problem]:
         link = int(rng.integers(0, n))
         goal = forward(arm, rng.uniform(-2.0, 2.0, n)).tips[link] * (1.6 if k % 3 == 0 else 1.0)
         start = tuple(float(a) for a in np.clip(rng.uniform(-1.5, 1.5, n), arm.lower, arm.upper))
-        settings = SolverSettings(method="transpose") if k % 5 == 0 else SolverSettings()
+        method = ("transpose", "dls", "pinv", "dls", "sdls", "dls", "dls")[k % 7]
+        settings = SolverSettings(method=method)
         out.append(Problem(arm, start, (Target(link, (float(goal[0]), float(goal[1]))),),
                            settings))
     return out

@@ -94,7 +94,8 @@ def compiled_step(method: int, jac: np.ndarray, free: np.ndarray, e: np.ndarray,
                   gamma: float, kinds: np.ndarray) -> np.ndarray:
     m, n = jac.shape
     dq = np.full(n, np.nan)
-    _svd_step(method, jac, free, e, gamma, np.empty((m, m)), kinds, dq, np.empty((m + 3, max(m, n))))
+    scratch = np.empty((m + 3, max(m, n)))  # the step's sw rows: J's copy, then σ
+    _svd_step(method, jac, free, e, gamma, np.empty((m, m)), kinds, dq, scratch)
     return dq
 
 

@@ -120,20 +120,28 @@ def _solve_one(parents, lengths, lower, upper, tgt, prm, q0, path, q, ws):
     return s2, w2, k + k2, k2 + 2
 
 
-_warm = False
+_warmed: set[tuple[str, bool]] = set()  # (kernel, params writable) loaded by a tiny solve
 
 
-def solve_one_compiled() -> Callable[..., tuple[int, float, int, int]]:
+def _warm_params(settings: SolverSettings) -> tuple[Arm, np.ndarray]:
+    """A one-link arm and the parameters of `settings`' method for it: writable for dls and
+    transpose, read-only for pinv and sdls (`step.pack_params`), so that a warm-up loads the
+    specialisation the caller will use, and only that one (pinv's costs seconds to compile)."""
+    arm = Arm.serial([1.0])
+    return arm, cached_params(arm, SolverSettings(method=settings.method))
+
+
+def solve_one_compiled(settings: SolverSettings | None = None,
+                       ) -> Callable[..., tuple[int, float, int, int]]:
     """The compiled single solve, for callers that pack their arrays once (solve()); loaded
-    (from numba's cache, or compiled) by a tiny solve on first use, so that the first timed
-    solve measures solving, not loading."""
-    global _warm
-    if not _warm:
-        arm = Arm.serial([1.0])
-        _solve_one(*arm_geometry(arm), np.array([[0.0, 0.5, 0.5, 0.0, 0.0, 0.0]]),
-                   cached_params(arm, SolverSettings()), np.zeros(1), no_path(1), np.empty(1),
-                   np.empty(workspace_size(1, 2)))
-        _warm = True
+    (from numba's cache, or compiled) by a tiny solve on first use for `settings`' method, so
+    that the first timed solve measures solving, not loading."""
+    arm, prm = _warm_params(settings or SolverSettings())
+    key = ("one", bool(prm.flags.writeable))
+    if key not in _warmed:
+        _solve_one(*arm_geometry(arm), np.array([[0.0, 0.5, 0.5, 0.0, 0.0, 0.0]]), prm,
+                   np.zeros(1), no_path(1), np.empty(1), np.empty(workspace_size(1, 2)))
+        _warmed.add(key)
     return _solve_one
 
 
@@ -175,25 +183,27 @@ class TipPlan(NamedTuple):
     plan: np.ndarray
 
 
-_tip_warm = False
-
-
 @lru_cache(maxsize=64)
 def tip_plan(arm: Arm, settings: SolverSettings) -> TipPlan | None:
     """The `TipPlan` of (arm, settings), built once per pair; None when the kernel has not the
-    method. The first one loads the kernel (from numba's cache, or compiles it) by a tiny solve,
-    so that no timed solve measures loading."""
-    global _tip_warm
+    method. The first one of a kind loads the kernel (from numba's cache, or compiles it) by a
+    tiny solve, so that no timed solve measures loading. The plan is read-only when the
+    parameters are (pinv, sdls: `svd_methods.method_code` specialises on that)."""
     if not supports(settings):
         return None
-    if not _tip_warm:
-        one = Arm.serial([1.0])
-        _solve_tip(one.parents, np.concatenate([step.pack_params(one.base, SolverSettings()),
-                                                one.lengths, one.lower, one.upper]),
-                   np.zeros(1), 0, 0.5, 0.5)
-        _tip_warm = True
-    return TipPlan(_solve_tip, arm.parents, np.concatenate(
-        [step.pack_params(arm.base, settings), arm.lengths, arm.lower, arm.upper]))
+    one, prm = _warm_params(settings)
+    key = ("tip", bool(prm.flags.writeable))
+    if key not in _warmed:
+        _solve_tip(one.parents, _plan(one, prm), np.zeros(1), 0, 0.5, 0.5)
+        _warmed.add(key)
+    return TipPlan(_solve_tip, arm.parents, _plan(arm, step.pack_params(arm.base, settings)))
+
+
+def _plan(arm: Arm, prm: np.ndarray) -> np.ndarray:
+    """[params | lengths | lower | upper], read-only when prm is."""
+    plan = np.concatenate([prm, arm.lengths, arm.lower, arm.upper])
+    plan.flags.writeable = bool(prm.flags.writeable)
+    return plan
 
 
 def kernel_solve(arm: Arm, q0: np.ndarray, targets: tuple[Target, ...],
@@ -206,7 +216,7 @@ def kernel_solve(arm: Arm, q0: np.ndarray, targets: tuple[Target, ...],
     q = np.empty(n)
     tgt = pack_targets(targets) if packed is None else packed
     ws = np.empty(workspace_size(n, task_rows(targets)))
-    code, worst, k, rows = solve_one_compiled()(
+    code, worst, k, rows = solve_one_compiled(settings)(
         *arm_geometry(arm), tgt, cached_params(arm, settings) if params is None else params,
         np.ascontiguousarray(q0, dtype=float), path, q, ws)
     return IKRun(STATUS_NAMES[code], q, worst, k, path[:rows].copy() if record_path else None)
