@@ -59,7 +59,7 @@ from armctl.kinematics.free import split_errors
 from armctl.kinematics.model import Arm
 from armctl.kinematics.obstacles import Obstacle
 from armctl.kinematics.records import Result
-from armctl.kinematics.settings import SolverSettings
+from armctl.kinematics.settings import METHODS, SolverSettings
 from armctl.kinematics.targets import Target, resolve_holds
 
 # A command this far (rad, max-norm) from the reading means the servos are still catching up.
@@ -233,6 +233,7 @@ class Controller:
         planner: Planner | None = None,
         plan_time_limit_s: float | None = PLAN_TIME_LIMIT_S,
         priority: int = 0,
+        switchable: bool = False,
     ) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise InputError(f"control.rate_hz: must be > 0, got {rate_hz}")
@@ -252,6 +253,10 @@ class Controller:
         self._clearance = clearance if clearance is not None else make_clearance(self.arm,
                                                                                  self.obstacles)
         self._custom_solver = solver is not None
+        # a session whose user can switch the IK method (teleop `m`, the UI) warms every method
+        # up: pinv's and sdls's kernels are their own specialisation, seconds of compiling that
+        # must not happen inside a running loop
+        self.switchable = switchable
         self.watchdog_s = watchdog_s
         self.refusals = 0  # commands refused by the clearance guard
         self.stop_reason = ""  # the last refusal, for the screen and the log
@@ -559,7 +564,8 @@ class Controller:
     def warm_up(self) -> None:
         """Compile (or load) the cycle's kernels at the arm's pose and, on a wall clock, start
         the planner's worker on a target behind an obstacle, so neither the first cycle nor the
-        first plan pays for it. Once; `start` calls it. A session on a simulated arm paced to the
+        first plan pays for it (with `switchable`, nor the first switch to another IK method).
+        Once; `start` calls it. A session on a simulated arm paced to the
         wall clock calls it before pinning that clock: a compile after would reach the servos as
         that much time without a goal, and their watchdog would trip."""
         if self._warmed:
@@ -567,6 +573,11 @@ class Controller:
         self._warmed = True
         q = np.asarray(self.joints.read_positions(), dtype=float)
         warm_cycle(self.arm, q, self._solver, self._clearance)
+        if self.switchable and not self._custom_solver:
+            for method in METHODS:
+                if method != self.settings.method:
+                    warm_cycle(self.arm, q, make_solver(self.arm, self.obstacles, with_method(
+                        self.settings, method=method)), None)
         if self.clock.simulated:
             return
         problem = planner_warmup(self.arm, self.obstacles, self.settings, q)

@@ -65,12 +65,14 @@ def session(
     quiet: bool = True,
     sim_positions: Sequence[int] | None = None,
     report: Callable[[str], None] = warn,
+    switchable: bool = False,
 ) -> Iterator[Controller]:
     """A running controller on the arm of `config` (torque on); see the module docstring.
 
     ``realtime`` paces a simulated arm to the wall clock (hardware always runs on it).
     ``log_path`` overrides ``control.log``. ``report`` gets the one line saying how the arm was
-    left (unless ``quiet``).
+    left (unless ``quiet``). ``switchable`` (teleop, the UI: the user may switch the IK method)
+    warms every method's kernels up before the first cycle.
     """
     from armctl.hal.arm import connect
 
@@ -89,6 +91,7 @@ def session(
             MotionLimits.of(config.arm.n, control.max_speed, control.max_accel,
                             control.max_jerk),
             control.rate_hz, clock=clock, log=log, priority=control.realtime_priority,
+            switchable=switchable,
         )
 
         def end(reason: str, done: str) -> None:

@@ -92,7 +92,7 @@ def run_curses(config: ArmConfig, port: str | None = None, *,
                log_path: str | Path | None = None) -> int:
     """Teleop until `q`; the arm ends in ``control.on_exit`` state whatever happens."""
     os.environ.setdefault("ESCDELAY", "25")  # a lone Esc should not stall the loop for 1 s
-    with session(config, port, log_path=log_path, realtime=True) as ctl:
+    with session(config, port, log_path=log_path, realtime=True, switchable=True) as ctl:
         status = getattr(ctl.joints, "status", None)
 
         painted = [0]

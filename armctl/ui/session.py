@@ -35,7 +35,7 @@ def live_session(config: ArmConfig, port: str | None = None, *,
     on leaving, the arm is in ``control.on_exit`` state, whatever happened."""
     from armctl.control.session import session
 
-    with session(config, port, log_path=log_path, realtime=True) as ctl:
+    with session(config, port, log_path=log_path, realtime=True, switchable=True) as ctl:
         yield LiveArm(ctl, config)
 
 

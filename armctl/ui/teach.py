@@ -114,10 +114,16 @@ class TeachScene:
         """Compile the kernels a drag will need (one step toward a point near the tip, undone),
         before the controller runs: a compile inside a control cycle would starve the bus
         watchdog and stall the arm."""
-        q, drag = self.q.copy(), self.drag
+        q, drag, settings = self.q.copy(), self.drag, self.settings
         tip = forward(self.arm, q).tips[-1]
         self.set_drag(self.arm.n - 1, float(tip[0]) - 0.01, float(tip[1]))
-        self.step(1)
+        for method in METHODS:  # the page switches methods; pinv's and sdls's kernels are their own
+            self.settings = replace(settings, method=method)
+            self._rebuild()
+            self.q = q.copy()
+            self.step(1)
+        self.settings = settings
+        self._rebuild()
         self.snapshot()
         self.q, self.drag, self.iterations = q, drag, 0
         self._retarget()
