@@ -493,7 +493,7 @@ def begin(parents, lengths, lower, upper, tgt, prm, q0, q, st, ws):
     return held
 
 
-@njit(inline="always", **NO_REFCOUNT)  # inlined into run: its ~12 array arguments cost more
+@njit(**NO_REFCOUNT)
 def propose(parents, lengths, lower, upper, tgt, prm, q, st, ws, mh, floor):
     """One iteration's proposal from q, whose pose and error are in ws: the Jacobian and the
     clamped error at q (jac, ec), then the largest descending step of the method (steps 1–3 of
