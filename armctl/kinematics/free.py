@@ -111,10 +111,11 @@ def swung_start(arm: Arm, q0: np.ndarray, target: Target) -> np.ndarray | None:
 
 def free_joints(arm: Arm, targets: Sequence[Target]) -> np.ndarray:
     """The joints that move no held tip (a bool mask): a restart may turn only these."""
-    held = [t.link for t in targets if t.held]
-    if not held:
-        return np.ones(arm.n, dtype=bool)
-    return ~arm.ancestors[held].any(axis=0)
+    free = np.ones(arm.n, dtype=bool)
+    for t in targets:
+        if t.held:
+            free[arm.chain(t.link)] = False  # O(depth): no n×n ancestor matrix
+    return free
 
 
 def split_errors(arm: Arm, q: np.ndarray, targets: Sequence[Target],

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -138,14 +139,9 @@ class Arm:
     @property
     def ancestors(self) -> np.ndarray:
         """``ancestors[i, j]`` is True when joint j moves link i (j is i or an ancestor of i).
-        An n×n matrix: the kinematics walks `chain` instead; this is for callers that want
-        masks over small arms."""
-        anc = np.zeros((self.n, self.n), dtype=bool)
-        for i, link in enumerate(self.links):
-            if link.parent != BASE:
-                anc[i] = anc[link.parent]
-            anc[i, i] = True
-        return anc
+        An n×n matrix, built once per arm (`_ancestors`, cached outside the frozen arm) and
+        read-only; code that needs a few rows walks `chain` (O(depth)) instead."""
+        return _ancestors(self)
 
     @property
     def reach(self) -> float:
@@ -158,3 +154,16 @@ class Arm:
     def clamp(self, q: np.ndarray) -> np.ndarray:
         """q clipped to the limits (np.clip's values, without its ~3 µs of dispatch)."""
         return np.minimum(np.maximum(q, self.lower), self.upper)
+
+
+@lru_cache(maxsize=64)
+def _ancestors(arm: Arm) -> np.ndarray:
+    """`Arm.ancestors`, O(n²) once per arm instead of at every access; read-only, since every
+    caller of one arm shares the array."""
+    anc = np.zeros((arm.n, arm.n), dtype=bool)
+    for i, link in enumerate(arm.links):
+        if link.parent != BASE:
+            anc[i] = anc[link.parent]
+        anc[i, i] = True
+    anc.flags.writeable = False
+    return anc

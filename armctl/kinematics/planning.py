@@ -55,9 +55,13 @@ RRT_STEP = 0.35  # rad (joint-space Euclidean): the longest new edge of a tree
 HELD_STEP = 0.05  # rad: the longest new edge on a hold's manifold (its chord drifts ~0.1 mm)
 HOLD_DRIFT = 9e-4  # m: the farthest a held tip may get from home anywhere along a path
 PROJECT_TOL = 1e-7  # m: a projected pose's held tips are this close to home
+PROJECT_ITERATIONS = 30  # Gauss–Newton steps of a projection, at most
 GOAL_MARGIN = 1e-3  # m: goals keep this much more than the margin, so edges leave them freely
 SHORTCUT_TRIES = 60
 PLAN_ROUNDS = 4  # restarts-then-RRT rounds; each round's RRT gets plan_nodes / PLAN_ROUNDS
+ROUND_SEEDS = 12  # seeded restarts of one round
+GOAL_ROUNDS = 16  # rounds at most: past PLAN_ROUNDS only while no goal is found, the RRT idle
+SEED_COST = 25  # nodes of the budget one seed of such a round costs (its solves are the work)
 SEARCH_SAMPLES = 2000  # the nearest-pose search's uniform samples of the free space
 SEARCH_KEEP = 16  # of which the nearest, mutually distinct ones are refined at rest
 SEARCH_APART = 0.3  # rad: refined samples differ by at least this (joint-space Euclidean)
@@ -146,7 +150,7 @@ class Space:
         self.relaxed = clearance_at(geo, start) < margin
         # per held tip: the joints that move it, and how far from any of them it can be
         self._lever = [float(arm.link_reach[link]) for link in self.links]
-        self._moves = [arm.ancestors[link] for link in self.links]
+        self._moves = [arm.chain(int(link)) for link in self.links]  # O(depth) each
 
     @property
     def held(self) -> bool:
@@ -161,24 +165,33 @@ class Space:
 
     def project(self, q: np.ndarray) -> np.ndarray | None:
         """q moved onto the hold manifold by Gauss–Newton steps on the held tips (min-norm
-        joint change, limits clipped); None when it does not get there in 30 steps."""
-        q = np.clip(q, *self.box)
+        joint change); a joint at a limit that a step would
+        push past it is dropped from that step's Jacobian, as the IK drops clamped columns, so
+        the other joints make up for it instead of the step stalling against the limit.
+        None when it does not get there in PROJECT_ITERATIONS steps."""
+        lo, hi = self.box
+        q = np.clip(q, lo, hi)
         if not self.held:
             return q
         arm = self.arm
-        for _ in range(30):
+        rows = 2 * len(self.links)
+        for _ in range(PROJECT_ITERATIONS):
             pose = forward(arm, q)
             e = (self.home - pose.tips[self.links]).reshape(-1)
             if float(np.max(np.abs(e))) < PROJECT_TOL:
                 return q
-            jac = np.zeros((2 * len(self.links), arm.n))
-            for k, link in enumerate(self.links):
-                moves = arm.ancestors[link]
-                d = pose.tips[link] - pose.starts
-                jac[2 * k, moves] = -d[moves, 1]
-                jac[2 * k + 1, moves] = d[moves, 0]
-            jjt = jac @ jac.T + 1e-10 * np.eye(len(e))
-            q = np.clip(q + jac.T @ np.linalg.solve(jjt, e), *self.box)
+            jac = np.zeros((rows, arm.n))
+            for k, (link, moves) in enumerate(zip(self.links, self._moves, strict=True)):
+                d = pose.tips[link] - pose.starts[moves]
+                jac[2 * k, moves] = -d[:, 1]
+                jac[2 * k + 1, moves] = d[:, 0]
+            for _ in range(arm.n):  # drop the joints that the step would push past a limit
+                dq = jac.T @ np.linalg.solve(jac @ jac.T + 1e-10 * np.eye(rows), e)
+                out = ((q <= lo) & (dq < 0.0)) | ((q >= hi) & (dq > 0.0))
+                if not out.any():
+                    break
+                jac[:, out] = 0.0
+            q = np.clip(q + dq, lo, hi)
         return None
 
     def edge_ok(self, a: np.ndarray, b: np.ndarray) -> bool:
@@ -511,11 +524,13 @@ def plan(arm: Arm, start: np.ndarray, targets: Sequence[Target],
         best_q, best_err = near.q, near.error
     search = BiRRT(space, start, rng)
     fresh = list(goals)
-    for _ in range(PLAN_ROUNDS):
-        if budget.exhausted:
+    for round_ in range(GOAL_ROUNDS):
+        if budget.exhausted or (round_ >= PLAN_ROUNDS and goals):
             break
+        if round_ >= PLAN_ROUNDS:  # still no goal: the seeds are the work, charge them
+            budget.spend(SEED_COST * ROUND_SEEDS)
         found = collision_free_ik(space, targets, settings, rng, local,
-                                  want=3 if not goals else 1, max_seeds=12)
+                                  want=3 if not goals else 1, max_seeds=ROUND_SEEDS)
         iters += found.iterations
         free_reached += found.free_reached
         if found.best_error < best_err:
