@@ -73,6 +73,7 @@ CONNECT_NODES = 4000  # at most, of plan_nodes, to connect one resting pose to t
 EXPLORE_NODES = 2000  # at most, of plan_nodes, for the tree that samples the reachable space
 CANDIDATES = 6  # resting poses of an impossible target tried for a path, nearest first
 SURROGATE_INSET = 5e-3  # m inside the reach circle: a fully stretched arm is singular
+FLOOR_SLACK = 2e-3  # m: a pose this close to `error_floor` ends the search for a better one
 SURROGATE_GAP = 4e-3  # m beyond margin + link radius: clear of the planner's goal margin and the
 # dampers' buffer (1 mm each), so the tip can reach the point, not only approach it
 
@@ -389,6 +390,10 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
                 best = best._replace(path=planning.shortcut(space, way, rng))
         return best
     best = _Found("blocked", np.empty(0), math.inf, None, 0, 0)
+    # no pose can beat the floor that geometry puts under the error: one near it ends the search
+    floor = error_floor(arm, targets, geo.obstacles, settings.margin) + FLOOR_SLACK
+    if local_error <= floor:  # the local solve's pose is as good as any
+        return best
     iters = 0
     nearest = _nearest_free_target(arm, targets, geo.obstacles, settings)
     if nearest is not None:  # plan to the nearest free point, then press on to the target
@@ -403,10 +408,14 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
             iters += polish.iterations
             best = _Found("blocked", polish.q, polish.error,
                           np.vstack([found.path, polish.path[1:]]), 0, found.free_reached)
+    if best.error <= floor:
+        return best._replace(iterations=iters)
     # the part of the free space the arm can get to, sampled by a tree from the start: its
     # nodes nearest the target, refined at rest, are reachable by construction
     tree = planning.explore(space, start, rng, budget, EXPLORE_NODES)
     for i in planning.nearest_nodes(space, tree, targets):
+        if best.error <= floor:
+            return best._replace(iterations=iters)
         run = local_solve(geo, tree.nodes[i], targets, settings, holds, record_path=True)
         assert run.path is not None
         iters += run.iterations
@@ -414,6 +423,8 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
                 and space.drift(run.q) <= settings.tolerance:
             way = planning.shortcut(space, np.array(tree.branch(i)[::-1]), rng)
             best = best._replace(q=run.q, error=run.error, path=np.vstack([way, run.path[1:]]))
+    if best.error <= floor:
+        return best._replace(iterations=iters)
     # poses anywhere in the free space, connected to the start (growing the same tree) when
     # they beat that
     poses, spent = planning.nearest_free_poses(space, targets, settings, rng, make)
@@ -428,6 +439,23 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
                           best.free_reached)
             break
     return best._replace(iterations=iters)
+
+
+def error_floor(arm: Arm, targets: tuple[Target, ...], obstacles: tuple[Obstacle, ...],
+                margin: float) -> float:
+    """A lower bound on the worst target error of any pose whose clearance is at least the
+    margin: a tip lies on its link's capsule axis, so it stays margin + the link's radius from
+    every obstacle, and the gap to an obstacle is 1-Lipschitz in the point (a circle's, a
+    segment's and a half-plane's alike), so the tip is at least margin + radius − gap(target)
+    from the target; and it is no farther from the base than its chain's stretched length."""
+    floor = 0.0
+    for t in targets:
+        if t.position is None or t.held:
+            continue
+        p = np.array(t.position, dtype=float)
+        inside = arm.radii[t.link] + margin - point_clearance(p, obstacles)
+        floor = max(floor, inside, distance_bound(arm, t))
+    return float(floor)
 
 
 def _nearest_free_target(arm: Arm, targets: tuple[Target, ...],
