@@ -11,6 +11,9 @@ constraint) and the arm can get to from its start (a planned collision-free path
 the arm is at rest; tree and held scenes the largest drift of the locked tip along the path
 (checked at 20 points of every straight segment, as the robot would follow it). Moving scenes
 are drags: the target moves over 100 frames of 10 ms while the circles move toward the arm.
+The held-out classes (`armctl.bench.heldout`: ``heldout-tree``, ``heldout-impossible``) are
+generated and scored apart from all of this, from issue 8's words, at margin 2 mm; by default
+they run in the `constraint` mode only (the issue's goals are for it).
 Finally a micro-benchmark times one `constraint` iteration (8 links, 4 circles) in isolation.
 """
 
@@ -25,6 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from armctl.bench import heldout
 from armctl.bench import scenes as scene_gen
 from armctl.errors import InputError
 from armctl.kinematics.avoidance import filter_for, make_step_filter
@@ -39,7 +43,8 @@ from armctl.kinematics.targets import Target, resolve_holds
 
 MODES: tuple[str, ...] = ("constraint", "nullspace", "none")
 DEFAULT_COUNTS = {"open": 60, "squeeze": 60, "trap": 80, "impossible": 40, "tree": 40,
-                  "held": 30, "moving": 30}
+                  "held": 30, "moving": 30, "heldout-tree": 30, "heldout-impossible": 30}
+CLASSES = (*scene_gen.CLASSES, *heldout.CLASSES)
 REACH_TOL = 1e-3
 INDEPENDENT_SAMPLES = 3000  # uniform samples of the independent nearest-pose search
 INDEPENDENT_STARTS = 12  # of which the nearest feasible are refined by pattern search
@@ -141,7 +146,9 @@ def _at_rest(scene: scene_gen.Scene, q: np.ndarray, settings: SolverSettings) ->
     return bool(np.linalg.norm(moved) < 1e-3)
 
 
-def run_scene(scene: scene_gen.Scene, mode: str) -> dict:
+def run_scene(scene: scene_gen.Scene | heldout.Scene, mode: str) -> dict:
+    if isinstance(scene, heldout.Scene):
+        return heldout.score(scene, mode)
     settings = settings_for(mode)
     if scene.cls == "moving":
         return _run_drag(scene, settings)
@@ -225,6 +232,8 @@ def summarise(rows: Sequence[dict]) -> dict:
     if rows and "drift" in rows[0]:
         out["max_drift_mm"] = 1e3 * max(r["drift"] for r in rows)
         out["drift_ok"] = sum(r["drift"] <= 1e-3 for r in rows) / n
+    if rows and "margin_kept" in rows[0]:  # held-out rows: sampled densely along the path
+        out["margin_kept"] = sum(r["margin_kept"] for r in rows) / n
     if rows and "status_ok" in rows[0]:
         out["status_ok"] = sum(r["status_ok"] for r in rows) / n
         out["error_within_5mm_of_best"] = sum(r["error_ok"] for r in rows) / n
@@ -280,12 +289,18 @@ class _Timed:
         return out
 
 
-def run(counts: dict[str, int], modes: Sequence[str], seed: int) -> dict:
+def run(counts: dict[str, int], modes: Sequence[str], seed: int,
+        heldout_modes: Sequence[str] = ("constraint",)) -> dict:
+    """Every class of `counts` in every mode of `modes`; the held-out classes only in
+    `heldout_modes`."""
     report: dict = {"seed": seed, "modes": {}}
-    generated = {cls: scene_gen.generate(cls, c, seed) for cls, c in counts.items() if c > 0}
+    generated = {cls: (heldout.generate if cls in heldout.CLASSES else scene_gen.generate)(
+        cls, c, seed) for cls, c in counts.items() if c > 0}
     for mode in modes:
         report["modes"][mode] = {}
         for cls, group in generated.items():
+            if cls in heldout.CLASSES and mode not in heldout_modes:
+                continue
             rows = [run_scene(sc, mode) for sc in group]
             report["modes"][mode][cls] = summarise(rows)
     report["constraint_iteration"] = iteration_micro(seed)
@@ -294,7 +309,7 @@ def run(counts: dict[str, int], modes: Sequence[str], seed: int) -> dict:
 
 def _print(report: dict) -> None:
     print(f"armctl bench avoid (seed {report['seed']}): reach = tip within 1 mm and no collision")
-    head = f"{'mode':<11}{'class':<11}{'n':>4}{'reach':>8}{'collide':>9}{'clear mm':>10}" \
+    head = f"{'mode':<11}{'class':<19}{'n':>4}{'reach':>8}{'collide':>9}{'clear mm':>10}" \
            f"{'it µs':>8}{'solve ms':>10}  other"
     print(head)
     for mode, classes in report["modes"].items():
@@ -305,10 +320,12 @@ def _print(report: dict) -> None:
                              f"{s['median_planned_solve_ms']:.1f} ms")
             if "max_drift_mm" in s:
                 other.append(f"locked tip drift max {s['max_drift_mm']:.3f} mm")
+            if "margin_kept" in s:
+                other.append(f"margin kept {s['margin_kept']:.0%}")
             if "status_ok" in s:
                 other.append(f"status ok {s['status_ok']:.0%}, within 5 mm of best "
                              f"{s['error_within_5mm_of_best']:.0%}, at rest {s['at_rest']:.0%}")
-            print(f"{mode:<11}{cls:<11}{s['scenes']:>4}{s['reach']:>8.1%}{s['collide']:>9.1%}"
+            print(f"{mode:<11}{cls:<19}{s['scenes']:>4}{s['reach']:>8.1%}{s['collide']:>9.1%}"
                   f"{s['median_min_clearance_mm']:>10.2f}{s['median_iteration_us']:>8.0f}"
                   f"{s['median_solve_ms']:>10.1f}  {'; '.join(other)}")
     it = report["constraint_iteration"]
@@ -325,7 +342,9 @@ def handler(args: argparse.Namespace) -> int:
         counts = {c: counts[c] for c in args.classes}
     if args.scale != 1.0:
         counts = {c: max(1, round(v * args.scale)) for c, v in counts.items()}
-    report = run(counts, args.modes or MODES, args.seed)
+    modes = args.modes or MODES
+    # held-out classes named on the command line run in every mode asked for
+    report = run(counts, modes, args.seed, modes if args.classes else ("constraint",))
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -338,8 +357,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--seed", type=int, default=0, help="scene generator seed (default 0)")
     p.add_argument("--scale", type=float, default=1.0,
-                   help="multiply every class's scene count (default 1: 340 scenes)")
-    p.add_argument("--classes", nargs="+", choices=scene_gen.CLASSES, help="only these classes")
+                   help="multiply every class's scene count (default 1: 400 scenes)")
+    p.add_argument("--classes", nargs="+", choices=CLASSES, help="only these classes")
     p.add_argument("--modes", nargs="+", choices=MODES, help="only these avoidance modes")
     p.set_defaults(func=handler)
 

@@ -522,10 +522,12 @@ def score(scene: Scene, mode: str = "constraint") -> dict:
         row["reached"] = bool(result.status == "reached" and result.error <= REACH_TOL
                               and not row["collided"] and drift <= HOLD_TOL)
         return row
+    reached = result.status == "reached" and result.error <= REACH_TOL and not row["collided"]
     best, _ = reference_best(scene)
-    row["reached"] = False
+    best = min(best, result.error) if reached else best  # a wall the arm got round
+    row["reached"] = reached
     row["best_error"] = best
-    row["status_ok"] = result.status in ("blocked", "unreachable") or best <= REACH_TOL
+    row["status_ok"] = result.status in ("blocked", "unreachable") or reached
     row["error_ok"] = bool(result.error <= best + BEST_TOL)
     row["at_rest"] = _at_rest(scene, result.q)
     return row

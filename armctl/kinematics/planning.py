@@ -45,7 +45,7 @@ from armctl.kinematics.fk import forward
 from armctl.kinematics.free import solve_free
 from armctl.kinematics.ik.loop import IKRun, StepFilter, ik_step
 from armctl.kinematics.jit import njit, search_clock
-from armctl.kinematics.model import Arm
+from armctl.kinematics.model import BASE, Arm
 from armctl.kinematics.obstacles import Obstacle
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import Target, resolve_holds, target_errors
@@ -151,6 +151,25 @@ class Space:
         # per held tip: the joints that move it, and how far from any of them it can be
         self._lever = [float(arm.link_reach[link]) for link in self.links]
         self._moves = [arm.chain(int(link)) for link in self.links]  # O(depth) each
+        self.start = np.asarray(start, dtype=float)
+        self._follow = self._followers(arm)
+
+    def _followers(self, arm: Arm) -> np.ndarray:
+        """The joints that only carry held branches (on a held tip's chain, on no other
+        link's): a sample keeps their start angles before it is projected. A held branch's
+        solutions come in families (a two-link branch's elbow up or down) that meet only where
+        the branch is stretched, so a sample projected from random angles lands in another
+        family half the time, a part of the manifold no motion from the start reaches."""
+        follow = np.zeros(arm.n, dtype=bool)
+        for moves in self._moves:
+            follow[moves] = True
+        shared = np.zeros(arm.n, dtype=bool)
+        for i in np.flatnonzero(~follow):  # walk up from every other link: O(n) in all
+            j = int(i)
+            while j != BASE and not shared[j]:
+                shared[j] = True
+                j = int(arm.parents[j])
+        return follow & ~shared
 
     @property
     def held(self) -> bool:
@@ -230,8 +249,13 @@ class Space:
         return self.project(new) if self.held else np.clip(new, *self.box)
 
     def sample(self, rng: np.random.Generator) -> np.ndarray | None:
+        """A uniform sample of the box; with holds, projected onto the manifold from the
+        start's angles of the joints that only carry held branches (`_followers`)."""
         q = rng.uniform(*self.box)
-        return self.project(q) if self.held else q
+        if not self.held:
+            return q
+        q[self._follow] = self.start[self._follow]
+        return self.project(q)
 
     def connect(self, a: np.ndarray, b: np.ndarray, budget: Budget) -> list[np.ndarray] | None:
         """The waypoints after a of a free motion to b along the manifold (straight without
@@ -272,12 +296,15 @@ class Restarts(NamedTuple):
 
 def collision_free_ik(space: Space, targets: Sequence[Target], settings: SolverSettings,
                       rng: np.random.Generator, local: LocalSolve, want: int = 3,
-                      max_seeds: int = 40, goal_margin: float = GOAL_MARGIN) -> Restarts:
+                      max_seeds: int = 40, goal_margin: float = GOAL_MARGIN,
+                      known: Sequence[np.ndarray] = ()) -> Restarts:
     """Seeded restarts: each random seed (on the manifold) is solved by plain IK (the compiled
     loop, cheap; holds are its primary task); a solution in collision, or whose held tips
     moved, is solved again from its seed by the constraint solver, which ends collision-free
     (reached, or at rest against an obstacle). Goals keep `goal_margin` more than the margin,
-    so planned edges can leave them."""
+    so planned edges can leave them. A solution within SEARCH_APART of a goal already found
+    (or `known`) is not a new goal: restarts often fall into one family of solutions, and when
+    the RRT cannot reach that family, another goal near it does not help."""
     geo, arm = space.geo, space.arm
     goal_settings = replace(settings, margin=settings.margin + goal_margin)
     goals: list[np.ndarray] = []
@@ -304,7 +331,8 @@ def collision_free_ik(space: Space, targets: Sequence[Target], settings: SolverS
         resting.append((run.error, run.q))
         if run.error < best_err:
             best_q, best_err = run.q, run.error
-        if run.status == "reached":
+        if run.status == "reached" and all(float(np.linalg.norm(run.q - g)) >= SEARCH_APART
+                                           for g in (*known, *goals)):
             goals.append(run.q)
     return Restarts(goals, best_q, best_err, iters, free_reached, resting)
 
@@ -530,7 +558,8 @@ def plan(arm: Arm, start: np.ndarray, targets: Sequence[Target],
         if round_ >= PLAN_ROUNDS:  # still no goal: the seeds are the work, charge them
             budget.spend(SEED_COST * ROUND_SEEDS)
         found = collision_free_ik(space, targets, settings, rng, local,
-                                  want=3 if not goals else 1, max_seeds=ROUND_SEEDS)
+                                  want=3 if not goals else 1, max_seeds=ROUND_SEEDS,
+                                  known=goals)
         iters += found.iterations
         free_reached += found.free_reached
         if found.best_error < best_err:
