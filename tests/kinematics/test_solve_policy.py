@@ -48,7 +48,7 @@ def _same(a, b) -> bool:
 
 def test_a_planned_answer_does_not_depend_on_the_clock(monkeypatch) -> None:
     """Every budget counts work: a clock that jumps an hour per reading changes nothing."""
-    problems = [BEHIND_THE_WALL, _held_problem(6)]
+    problems = [BEHIND_THE_WALL, _held_problem(1)]
     before = [solve(p, path=True) for p in problems]
     assert all(r.status == "reached" and len(r.path) != r.iterations + 1 for r in before)
     ticks = itertools.count()
@@ -188,7 +188,7 @@ def test_orientation_error_is_its_own_field_with_its_own_tolerance() -> None:
         .orientation_error is None
 
 
-@pytest.mark.parametrize("cls, index", [("tree", 39), ("held", 6),
+@pytest.mark.parametrize("cls, index", [("tree", 39), ("held", 1),
                                         pytest.param("held", 28, marks=pytest.mark.slow)])
 # the local solve stalls on all three; making 29 held scenes takes ~13 s
 def test_a_held_tree_among_circles_is_planned_keeping_the_hold_between_waypoints(cls, index):
