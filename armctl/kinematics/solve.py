@@ -365,9 +365,11 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
             settings: SolverSettings, plan_it: bool, local_error: float,
             holds: Sequence[int], budget: Budget) -> _Found:
     """The planner with the full budget for a target that may be reachable; for one that is
-    not (out of reach, inside an obstacle), the best collision-free pose the arm can get to:
-    a plan toward the nearest free point, and a global search of the free space whose resting
-    poses are connected to the start, nearest first."""
+    not (out of reach, inside an obstacle), or one the planner finds no way to, the best
+    collision-free pose the arm can get to: a plan toward the nearest free point (not after a
+    failed plan: that was one), a tree exploring the free space the arm can get to, and a
+    global search of the free space whose resting poses are connected to the start, nearest
+    first."""
     arm = geo.arm
 
     def make(seed: np.ndarray, s: SolverSettings) -> IKRun:
@@ -387,15 +389,20 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
             way = planning.rrt_connect(space, start, [found.q], rng, budget,
                                        CONNECT_NODES)
             if way is not None:
-                best = best._replace(path=planning.shortcut(space, way, rng))
-        return best
-    best = _Found("blocked", np.empty(0), math.inf, None, 0, 0)
+                return best._replace(path=planning.shortcut(space, way, rng))
+        # no way to a solution (a target walled in): the best pose the arm can get to, by the
+        # search below, with a budget of its own when the planner spent plan_nodes
+        if budget.exhausted:
+            budget = Budget(EXPLORE_NODES + CONNECT_NODES, budget.deadline)
+        best = best._replace(q=np.empty(0), error=math.inf)
+    else:
+        best = _Found("blocked", np.empty(0), math.inf, None, 0, 0)
     # no pose can beat the floor that geometry puts under the error: one near it ends the search
     floor = error_floor(arm, targets, geo.obstacles, settings.margin) + FLOOR_SLACK
     if local_error <= floor:  # the local solve's pose is as good as any
         return best
-    iters = 0
-    nearest = _nearest_free_target(arm, targets, geo.obstacles, settings)
+    iters = best.iterations
+    nearest = None if plan_it else _nearest_free_target(arm, targets, geo.obstacles, settings)
     if nearest is not None:  # plan to the nearest free point, then press on to the target
         quick = Budget(min(settings.plan_nodes, SURROGATE_NODES), budget.deadline)
         found = planning.plan(arm, start, nearest, geo.obstacles, settings,
