@@ -61,6 +61,7 @@ SHORTCUT_TRIES = 60
 PLAN_ROUNDS = 4  # restarts-then-RRT rounds; each round's RRT gets plan_nodes / PLAN_ROUNDS
 ROUND_SEEDS = 12  # seeded restarts of one round
 GOAL_ROUNDS = 16  # rounds at most: past PLAN_ROUNDS only while no goal is found, the RRT idle
+NEAR_SPREAD = 0.6  # rad: how far a restart seed near the start turns each joint (std. dev.)
 SEED_COST = 25  # nodes of the budget one seed of such a round costs (its solves are the work)
 SEARCH_SAMPLES = 2000  # the nearest-pose search's uniform samples of the free space
 SEARCH_KEEP = 16  # of which the nearest, mutually distinct ones are refined at rest
@@ -257,6 +258,12 @@ class Space:
         q[self._follow] = self.start[self._follow]
         return self.project(q)
 
+    def near(self, q: np.ndarray, rng: np.random.Generator, spread: float) -> np.ndarray | None:
+        """q turned by a normal sample of `spread` rad per joint, back in the box (and on the
+        manifold with holds)."""
+        moved = np.clip(q + rng.normal(0.0, spread, self.arm.n), *self.box)
+        return self.project(moved) if self.held else moved
+
     def connect(self, a: np.ndarray, b: np.ndarray, budget: Budget) -> list[np.ndarray] | None:
         """The waypoints after a of a free motion to b along the manifold (straight without
         holds), or None: steered steps, each edge checked, until b is one checked edge away."""
@@ -310,10 +317,12 @@ def collision_free_ik(space: Space, targets: Sequence[Target], settings: SolverS
     goals: list[np.ndarray] = []
     best_q, best_err, iters, free_reached = np.empty(0), math.inf, 0, 0
     resting: list[tuple[float, np.ndarray]] = []
-    for _ in range(max_seeds):
+    for k in range(max_seeds):
         if want and len(goals) >= want:
             break
-        seed = space.sample(rng)
+        # every other seed a random turn of the start's pose: its solutions lie near the
+        # start, where a direct motion reaches them more often than a uniform seed's
+        seed = space.sample(rng) if k % 2 == 0 else space.near(space.start, rng, NEAR_SPREAD)
         if seed is None:
             continue
         run = solve_free(arm, seed, targets, settings)
@@ -558,7 +567,7 @@ def plan(arm: Arm, start: np.ndarray, targets: Sequence[Target],
         if round_ >= PLAN_ROUNDS:  # still no goal: the seeds are the work, charge them
             budget.spend(SEED_COST * ROUND_SEEDS)
         found = collision_free_ik(space, targets, settings, rng, local,
-                                  want=3 if not goals else 1, max_seeds=ROUND_SEEDS,
+                                  want=3, max_seeds=ROUND_SEEDS,
                                   known=goals)
         iters += found.iterations
         free_reached += found.free_reached

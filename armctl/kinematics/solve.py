@@ -398,7 +398,15 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
     else:
         best = _Found("blocked", np.empty(0), math.inf, None, 0, 0)
     # no pose can beat the floor that geometry puts under the error: one near it ends the search
-    floor = error_floor(arm, targets, geo.obstacles, settings.margin) + FLOOR_SLACK
+    # (after a failed plan the target may be reachable: only reaching it ends the search)
+    floor = error_floor(arm, targets, geo.obstacles, settings.margin) + (
+        settings.tolerance if plan_it else FLOOR_SLACK)
+
+    def done(best: _Found, iters: int) -> _Found:
+        if best.path is not None and best.error <= settings.tolerance:  # the search got there
+            best = best._replace(status="reached")
+        return best._replace(iterations=iters)
+
     if local_error <= floor:  # the local solve's pose is as good as any
         return best
     iters = best.iterations
@@ -416,13 +424,13 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
             best = _Found("blocked", polish.q, polish.error,
                           np.vstack([found.path, polish.path[1:]]), 0, found.free_reached)
     if best.error <= floor:
-        return best._replace(iterations=iters)
+        return done(best, iters)
     # the part of the free space the arm can get to, sampled by a tree from the start: its
     # nodes nearest the target, refined at rest, are reachable by construction
     tree = planning.explore(space, start, rng, budget, EXPLORE_NODES)
     for i in planning.nearest_nodes(space, tree, targets):
         if best.error <= floor:
-            return best._replace(iterations=iters)
+            return done(best, iters)
         run = local_solve(geo, tree.nodes[i], targets, settings, holds, record_path=True)
         assert run.path is not None
         iters += run.iterations
@@ -431,7 +439,7 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
             way = planning.shortcut(space, np.array(tree.branch(i)[::-1]), rng)
             best = best._replace(q=run.q, error=run.error, path=np.vstack([way, run.path[1:]]))
     if best.error <= floor:
-        return best._replace(iterations=iters)
+        return done(best, iters)
     # poses anywhere in the free space, connected to the start (growing the same tree) when
     # they beat that
     poses, spent = planning.nearest_free_poses(space, targets, settings, rng, make)
@@ -445,7 +453,7 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
             best = _Found("blocked", candidate, err, planning.shortcut(space, way, rng), 0,
                           best.free_reached)
             break
-    return best._replace(iterations=iters)
+    return done(best, iters)
 
 
 def error_floor(arm: Arm, targets: tuple[Target, ...], obstacles: tuple[Obstacle, ...],

@@ -189,8 +189,8 @@ def test_orientation_error_is_its_own_field_with_its_own_tolerance() -> None:
 
 
 @pytest.mark.parametrize("cls, index", [("tree", 39), ("held", 1),
-                                        pytest.param("held", 28, marks=pytest.mark.slow)])
-# the local solve stalls on all three; making 29 held scenes takes ~13 s
+                                        pytest.param("held", 14, marks=pytest.mark.slow)])
+# the local solve stalls on all three; making 15 held scenes takes a few seconds
 def test_a_held_tree_among_circles_is_planned_keeping_the_hold_between_waypoints(cls, index):
     """The planner searches the poses that keep the locked tip home, so it stays put along the
     whole planned path, between its waypoints too (checked at 40 points of every segment)."""
