@@ -45,7 +45,7 @@ from armctl.kinematics.fk import forward
 from armctl.kinematics.free import solve_free
 from armctl.kinematics.ik.loop import IKRun, StepFilter, ik_step
 from armctl.kinematics.jit import njit, search_clock
-from armctl.kinematics.model import Arm
+from armctl.kinematics.model import BASE, Arm
 from armctl.kinematics.obstacles import Obstacle
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import Target, resolve_holds, target_errors
@@ -55,9 +55,14 @@ RRT_STEP = 0.35  # rad (joint-space Euclidean): the longest new edge of a tree
 HELD_STEP = 0.05  # rad: the longest new edge on a hold's manifold (its chord drifts ~0.1 mm)
 HOLD_DRIFT = 9e-4  # m: the farthest a held tip may get from home anywhere along a path
 PROJECT_TOL = 1e-7  # m: a projected pose's held tips are this close to home
+PROJECT_ITERATIONS = 30  # Gauss–Newton steps of a projection, at most
 GOAL_MARGIN = 1e-3  # m: goals keep this much more than the margin, so edges leave them freely
 SHORTCUT_TRIES = 60
 PLAN_ROUNDS = 4  # restarts-then-RRT rounds; each round's RRT gets plan_nodes / PLAN_ROUNDS
+ROUND_SEEDS = 12  # seeded restarts of one round
+GOAL_ROUNDS = 16  # rounds at most: past PLAN_ROUNDS only while no goal is found, the RRT idle
+NEAR_SPREAD = 0.6  # rad: how far a restart seed near the start turns each joint (std. dev.)
+SEED_COST = 25  # nodes of the budget one seed of such a round costs (its solves are the work)
 SEARCH_SAMPLES = 2000  # the nearest-pose search's uniform samples of the free space
 SEARCH_KEEP = 16  # of which the nearest, mutually distinct ones are refined at rest
 SEARCH_APART = 0.3  # rad: refined samples differ by at least this (joint-space Euclidean)
@@ -146,7 +151,26 @@ class Space:
         self.relaxed = clearance_at(geo, start) < margin
         # per held tip: the joints that move it, and how far from any of them it can be
         self._lever = [float(arm.link_reach[link]) for link in self.links]
-        self._moves = [arm.ancestors[link] for link in self.links]
+        self._moves = [arm.chain(int(link)) for link in self.links]  # O(depth) each
+        self.start = np.asarray(start, dtype=float)
+        self._follow = self._followers(arm)
+
+    def _followers(self, arm: Arm) -> np.ndarray:
+        """The joints that only carry held branches (on a held tip's chain, on no other
+        link's): a sample keeps their start angles before it is projected. A held branch's
+        solutions come in families (a two-link branch's elbow up or down) that meet only where
+        the branch is stretched, so a sample projected from random angles lands in another
+        family half the time, a part of the manifold no motion from the start reaches."""
+        follow = np.zeros(arm.n, dtype=bool)
+        for moves in self._moves:
+            follow[moves] = True
+        shared = np.zeros(arm.n, dtype=bool)
+        for i in np.flatnonzero(~follow):  # walk up from every other link: O(n) in all
+            j = int(i)
+            while j != BASE and not shared[j]:
+                shared[j] = True
+                j = int(arm.parents[j])
+        return follow & ~shared
 
     @property
     def held(self) -> bool:
@@ -161,24 +185,33 @@ class Space:
 
     def project(self, q: np.ndarray) -> np.ndarray | None:
         """q moved onto the hold manifold by Gauss–Newton steps on the held tips (min-norm
-        joint change, limits clipped); None when it does not get there in 30 steps."""
-        q = np.clip(q, *self.box)
+        joint change); a joint at a limit that a step would
+        push past it is dropped from that step's Jacobian, as the IK drops clamped columns, so
+        the other joints make up for it instead of the step stalling against the limit.
+        None when it does not get there in PROJECT_ITERATIONS steps."""
+        lo, hi = self.box
+        q = np.clip(q, lo, hi)
         if not self.held:
             return q
         arm = self.arm
-        for _ in range(30):
+        rows = 2 * len(self.links)
+        for _ in range(PROJECT_ITERATIONS):
             pose = forward(arm, q)
             e = (self.home - pose.tips[self.links]).reshape(-1)
             if float(np.max(np.abs(e))) < PROJECT_TOL:
                 return q
-            jac = np.zeros((2 * len(self.links), arm.n))
-            for k, link in enumerate(self.links):
-                moves = arm.ancestors[link]
-                d = pose.tips[link] - pose.starts
-                jac[2 * k, moves] = -d[moves, 1]
-                jac[2 * k + 1, moves] = d[moves, 0]
-            jjt = jac @ jac.T + 1e-10 * np.eye(len(e))
-            q = np.clip(q + jac.T @ np.linalg.solve(jjt, e), *self.box)
+            jac = np.zeros((rows, arm.n))
+            for k, (link, moves) in enumerate(zip(self.links, self._moves, strict=True)):
+                d = pose.tips[link] - pose.starts[moves]
+                jac[2 * k, moves] = -d[:, 1]
+                jac[2 * k + 1, moves] = d[:, 0]
+            for _ in range(arm.n):  # drop the joints that the step would push past a limit
+                dq = jac.T @ np.linalg.solve(jac @ jac.T + 1e-10 * np.eye(rows), e)
+                out = ((q <= lo) & (dq < 0.0)) | ((q >= hi) & (dq > 0.0))
+                if not out.any():
+                    break
+                jac[:, out] = 0.0
+            q = np.clip(q + dq, lo, hi)
         return None
 
     def edge_ok(self, a: np.ndarray, b: np.ndarray) -> bool:
@@ -217,8 +250,19 @@ class Space:
         return self.project(new) if self.held else np.clip(new, *self.box)
 
     def sample(self, rng: np.random.Generator) -> np.ndarray | None:
+        """A uniform sample of the box; with holds, projected onto the manifold from the
+        start's angles of the joints that only carry held branches (`_followers`)."""
         q = rng.uniform(*self.box)
-        return self.project(q) if self.held else q
+        if not self.held:
+            return q
+        q[self._follow] = self.start[self._follow]
+        return self.project(q)
+
+    def near(self, q: np.ndarray, rng: np.random.Generator, spread: float) -> np.ndarray | None:
+        """q turned by a normal sample of `spread` rad per joint, back in the box (and on the
+        manifold with holds)."""
+        moved = np.clip(q + rng.normal(0.0, spread, self.arm.n), *self.box)
+        return self.project(moved) if self.held else moved
 
     def connect(self, a: np.ndarray, b: np.ndarray, budget: Budget) -> list[np.ndarray] | None:
         """The waypoints after a of a free motion to b along the manifold (straight without
@@ -259,21 +303,26 @@ class Restarts(NamedTuple):
 
 def collision_free_ik(space: Space, targets: Sequence[Target], settings: SolverSettings,
                       rng: np.random.Generator, local: LocalSolve, want: int = 3,
-                      max_seeds: int = 40, goal_margin: float = GOAL_MARGIN) -> Restarts:
+                      max_seeds: int = 40, goal_margin: float = GOAL_MARGIN,
+                      known: Sequence[np.ndarray] = ()) -> Restarts:
     """Seeded restarts: each random seed (on the manifold) is solved by plain IK (the compiled
     loop, cheap; holds are its primary task); a solution in collision, or whose held tips
     moved, is solved again from its seed by the constraint solver, which ends collision-free
     (reached, or at rest against an obstacle). Goals keep `goal_margin` more than the margin,
-    so planned edges can leave them."""
+    so planned edges can leave them. A solution within SEARCH_APART of a goal already found
+    (or `known`) is not a new goal: restarts often fall into one family of solutions, and when
+    the RRT cannot reach that family, another goal near it does not help."""
     geo, arm = space.geo, space.arm
     goal_settings = replace(settings, margin=settings.margin + goal_margin)
     goals: list[np.ndarray] = []
     best_q, best_err, iters, free_reached = np.empty(0), math.inf, 0, 0
     resting: list[tuple[float, np.ndarray]] = []
-    for _ in range(max_seeds):
+    for k in range(max_seeds):
         if want and len(goals) >= want:
             break
-        seed = space.sample(rng)
+        # every other seed a random turn of the start's pose: its solutions lie near the
+        # start, where a direct motion reaches them more often than a uniform seed's
+        seed = space.sample(rng) if k % 2 == 0 else space.near(space.start, rng, NEAR_SPREAD)
         if seed is None:
             continue
         run = solve_free(arm, seed, targets, settings)
@@ -291,7 +340,8 @@ def collision_free_ik(space: Space, targets: Sequence[Target], settings: SolverS
         resting.append((run.error, run.q))
         if run.error < best_err:
             best_q, best_err = run.q, run.error
-        if run.status == "reached":
+        if run.status == "reached" and all(float(np.linalg.norm(run.q - g)) >= SEARCH_APART
+                                           for g in (*known, *goals)):
             goals.append(run.q)
     return Restarts(goals, best_q, best_err, iters, free_reached, resting)
 
@@ -511,11 +561,14 @@ def plan(arm: Arm, start: np.ndarray, targets: Sequence[Target],
         best_q, best_err = near.q, near.error
     search = BiRRT(space, start, rng)
     fresh = list(goals)
-    for _ in range(PLAN_ROUNDS):
-        if budget.exhausted:
+    for round_ in range(GOAL_ROUNDS):
+        if budget.exhausted or (round_ >= PLAN_ROUNDS and goals):
             break
+        if round_ >= PLAN_ROUNDS:  # still no goal: the seeds are the work, charge them
+            budget.spend(SEED_COST * ROUND_SEEDS)
         found = collision_free_ik(space, targets, settings, rng, local,
-                                  want=3 if not goals else 1, max_seeds=12)
+                                  want=3, max_seeds=ROUND_SEEDS,
+                                  known=goals)
         iters += found.iterations
         free_reached += found.free_reached
         if found.best_error < best_err:

@@ -75,6 +75,7 @@ CONNECT_NODES = 4000  # at most, of plan_nodes, to connect one resting pose to t
 EXPLORE_NODES = 2000  # at most, of plan_nodes, for the tree that samples the reachable space
 CANDIDATES = 6  # resting poses of an impossible target tried for a path, nearest first
 SURROGATE_INSET = 5e-3  # m inside the reach circle: a fully stretched arm is singular
+FLOOR_SLACK = 2e-3  # m: a pose this close to `error_floor` ends the search for a better one
 SURROGATE_GAP = 4e-3  # m beyond margin + link radius: clear of the planner's goal margin and the
 # dampers' buffer (1 mm each), so the tip can reach the point, not only approach it
 
@@ -403,9 +404,11 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
             settings: SolverSettings, plan_it: bool, local_error: float,
             holds: Sequence[int], budget: Budget) -> _Found:
     """The planner with the full budget for a target that may be reachable; for one that is
-    not (out of reach, inside an obstacle), the best collision-free pose the arm can get to:
-    a plan toward the nearest free point, and a global search of the free space whose resting
-    poses are connected to the start, nearest first."""
+    not (out of reach, inside an obstacle), or one the planner finds no way to, the best
+    collision-free pose the arm can get to: a plan toward the nearest free point (not after a
+    failed plan: that was one), a tree exploring the free space the arm can get to, and a
+    global search of the free space whose resting poses are connected to the start, nearest
+    first."""
     arm = geo.arm
 
     def make(seed: np.ndarray, s: SolverSettings) -> IKRun:
@@ -425,11 +428,28 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
             way = planning.rrt_connect(space, start, [found.q], rng, budget,
                                        CONNECT_NODES)
             if way is not None:
-                best = best._replace(path=planning.shortcut(space, way, rng))
+                return best._replace(path=planning.shortcut(space, way, rng))
+        # no way to a solution (a target walled in): the best pose the arm can get to, by the
+        # search below, with a budget of its own when the planner spent plan_nodes
+        if budget.exhausted:
+            budget = Budget(EXPLORE_NODES + CONNECT_NODES, budget.deadline)
+        best = best._replace(q=np.empty(0), error=math.inf)
+    else:
+        best = _Found("blocked", np.empty(0), math.inf, None, 0, 0)
+    # no pose can beat the floor that geometry puts under the error: one near it ends the search
+    # (after a failed plan the target may be reachable: only reaching it ends the search)
+    floor = error_floor(arm, targets, geo.obstacles, settings.margin) + (
+        settings.tolerance if plan_it else FLOOR_SLACK)
+
+    def done(best: _Found, iters: int) -> _Found:
+        if best.path is not None and best.error <= settings.tolerance:  # the search got there
+            best = best._replace(status="reached")
+        return best._replace(iterations=iters)
+
+    if local_error <= floor:  # the local solve's pose is as good as any
         return best
-    best = _Found("blocked", np.empty(0), math.inf, None, 0, 0)
-    iters = 0
-    nearest = _nearest_free_target(arm, targets, geo.obstacles, settings)
+    iters = best.iterations
+    nearest = None if plan_it else _nearest_free_target(arm, targets, geo.obstacles, settings)
     if nearest is not None:  # plan to the nearest free point, then press on to the target
         quick = Budget(min(settings.plan_nodes, SURROGATE_NODES), budget.deadline)
         found = planning.plan(arm, start, nearest, geo.obstacles, settings,
@@ -442,10 +462,14 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
             iters += polish.iterations
             best = _Found("blocked", polish.q, polish.error,
                           np.vstack([found.path, polish.path[1:]]), 0, found.free_reached)
+    if best.error <= floor:
+        return done(best, iters)
     # the part of the free space the arm can get to, sampled by a tree from the start: its
     # nodes nearest the target, refined at rest, are reachable by construction
     tree = planning.explore(space, start, rng, budget, EXPLORE_NODES)
     for i in planning.nearest_nodes(space, tree, targets):
+        if best.error <= floor:
+            return done(best, iters)
         run = local_solve(geo, tree.nodes[i], targets, settings, holds, record_path=True)
         assert run.path is not None
         iters += run.iterations
@@ -453,6 +477,8 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
                 and space.drift(run.q) <= settings.tolerance:
             way = planning.shortcut(space, np.array(tree.branch(i)[::-1]), rng)
             best = best._replace(q=run.q, error=run.error, path=np.vstack([way, run.path[1:]]))
+    if best.error <= floor:
+        return done(best, iters)
     # poses anywhere in the free space, connected to the start (growing the same tree) when
     # they beat that
     poses, spent = planning.nearest_free_poses(space, targets, settings, rng, make)
@@ -466,7 +492,24 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
             best = _Found("blocked", candidate, err, planning.shortcut(space, way, rng), 0,
                           best.free_reached)
             break
-    return best._replace(iterations=iters)
+    return done(best, iters)
+
+
+def error_floor(arm: Arm, targets: tuple[Target, ...], obstacles: tuple[Obstacle, ...],
+                margin: float) -> float:
+    """A lower bound on the worst target error of any pose whose clearance is at least the
+    margin: a tip lies on its link's capsule axis, so it stays margin + the link's radius from
+    every obstacle, and the gap to an obstacle is 1-Lipschitz in the point (a circle's, a
+    segment's and a half-plane's alike), so the tip is at least margin + radius − gap(target)
+    from the target; and it is no farther from the base than its chain's stretched length."""
+    floor = 0.0
+    for t in targets:
+        if t.position is None or t.held:
+            continue
+        p = np.array(t.position, dtype=float)
+        inside = arm.radii[t.link] + margin - point_clearance(p, obstacles)
+        floor = max(floor, inside, distance_bound(arm, t))
+    return float(floor)
 
 
 def _nearest_free_target(arm: Arm, targets: tuple[Target, ...],
