@@ -209,7 +209,9 @@ def test_a_planned_detour_passes_its_waypoints_without_stopping():
         result = ctl.move_to([Target(2, (-0.1, 0.15))], c.tolerance,
                              on_cycle=lambda cyc: rows.append((len(ctl.joint_path), cyc.speed)))
     assert result.reached, result.reason
-    following = [speed for waypoints, speed in rows if waypoints]
+    # on the way: while a waypoint other than the path's last is ahead (at the last one, the
+    # goal, the arm comes to rest, and may do so before the finished path is cleared)
+    following = [speed for waypoints, speed in rows if waypoints > 1]
     assert len(following) > 100  # a detour was planned and followed
     assert not [s for s in following if s <= REST_SPEED]  # and never came to rest on the way
     assert result.min_clearance >= c.margin - 1e-5
