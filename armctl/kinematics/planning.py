@@ -309,9 +309,10 @@ def collision_free_ik(space: Space, targets: Sequence[Target], settings: SolverS
     loop, cheap; holds are its primary task); a solution in collision, or whose held tips
     moved, is solved again from its seed by the constraint solver, which ends collision-free
     (reached, or at rest against an obstacle). Goals keep `goal_margin` more than the margin,
-    so planned edges can leave them. A solution within SEARCH_APART of a goal already found
-    (or `known`) is not a new goal: restarts often fall into one family of solutions, and when
-    the RRT cannot reach that family, another goal near it does not help."""
+    so planned edges can leave them. On a hold's manifold a solution within SEARCH_APART of a
+    goal already found (or `known`) is not a new goal: restarts often fall into one family of
+    solutions, and when the manifold RRT cannot reach that family, another goal near it does
+    not help."""
     geo, arm = space.geo, space.arm
     goal_settings = replace(settings, margin=settings.margin + goal_margin)
     goals: list[np.ndarray] = []
@@ -320,9 +321,10 @@ def collision_free_ik(space: Space, targets: Sequence[Target], settings: SolverS
     for k in range(max_seeds):
         if want and len(goals) >= want:
             break
-        # every other seed a random turn of the start's pose: its solutions lie near the
-        # start, where a direct motion reaches them more often than a uniform seed's
-        seed = space.sample(rng) if k % 2 == 0 else space.near(space.start, rng, NEAR_SPREAD)
+        # on a hold's manifold every other seed is a random turn of the start's pose: its
+        # solutions lie near the start, in the family of solutions a motion from it reaches
+        near = space.held and k % 2 == 1
+        seed = space.near(space.start, rng, NEAR_SPREAD) if near else space.sample(rng)
         if seed is None:
             continue
         run = solve_free(arm, seed, targets, settings)
@@ -340,8 +342,8 @@ def collision_free_ik(space: Space, targets: Sequence[Target], settings: SolverS
         resting.append((run.error, run.q))
         if run.error < best_err:
             best_q, best_err = run.q, run.error
-        if run.status == "reached" and all(float(np.linalg.norm(run.q - g)) >= SEARCH_APART
-                                           for g in (*known, *goals)):
+        if run.status == "reached" and (not space.held or all(
+                float(np.linalg.norm(run.q - g)) >= SEARCH_APART for g in (*known, *goals))):
             goals.append(run.q)
     return Restarts(goals, best_q, best_err, iters, free_reached, resting)
 
@@ -567,7 +569,8 @@ def plan(arm: Arm, start: np.ndarray, targets: Sequence[Target],
         if round_ >= PLAN_ROUNDS:  # still no goal: the seeds are the work, charge them
             budget.spend(SEED_COST * ROUND_SEEDS)
         found = collision_free_ik(space, targets, settings, rng, local,
-                                  want=3, max_seeds=ROUND_SEEDS,
+                                  want=3 if space.held or not goals else 1,
+                                  max_seeds=ROUND_SEEDS,
                                   known=goals)
         iters += found.iterations
         free_reached += found.free_reached
