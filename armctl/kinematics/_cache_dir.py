@@ -5,13 +5,35 @@ into a read-only site-packages. Unless the user has set NUMBA_CACHE_DIR, armctl 
 a per-user cache directory: $XDG_CACHE_HOME/armctl/numba (~/.cache/armctl/numba), or a
 directory under the system temp dir when that cannot be created. numba reads the variable
 once, at import, so `armctl.kinematics` imports this module first.
+
+Within it each version of the kernels' sources gets its own directory (`source_tag`): numba
+checks only the timestamp of the file that defines a cached function, not of the files whose
+functions it inlined, so after a `git pull` that changed `ik/step.py` alone it would load the
+old step compiled into `ik/kernel.py`'s kernels, and answer as the old code did.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
+import shutil
 import tempfile
+import time
 from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parent.parent  # armctl/
+KERNEL_SOURCES = ("kinematics", "bench")  # the subpackages that define numba kernels
+STALE_DAYS = 14  # another version's directory unused this long is removed
+
+
+def source_tag(package: Path = PACKAGE) -> str:
+    """A digest of every kernel source file's name and bytes (about 2 ms)."""
+    digest = hashlib.sha1()
+    for sub in KERNEL_SOURCES:
+        for path in sorted((package / sub).rglob("*.py")):
+            digest.update(str(path.relative_to(package)).encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
 
 
 def user_cache_dir() -> Path:
@@ -29,9 +51,26 @@ def user_cache_dir() -> Path:
     return Path(tempfile.mkdtemp(prefix="armctl-numba-"))
 
 
+def versioned(root: Path, tag: str) -> Path:
+    """root/<tag> (created), after removing the other versions' directories under root that
+    nobody has used for STALE_DAYS."""
+    here = root / tag
+    here.mkdir(exist_ok=True)
+    os.utime(here)  # used now
+    old = time.time() - STALE_DAYS * 86400
+    for other in root.iterdir():
+        if other != here and len(other.name) == len(tag) and other.is_dir():
+            try:
+                if other.stat().st_mtime < old:
+                    shutil.rmtree(other, ignore_errors=True)
+            except OSError:
+                pass
+    return here
+
+
 def configure() -> None:
     if not os.environ.get("NUMBA_CACHE_DIR"):
-        os.environ["NUMBA_CACHE_DIR"] = str(user_cache_dir())
+        os.environ["NUMBA_CACHE_DIR"] = str(versioned(user_cache_dir(), source_tag()))
 
 
 configure()

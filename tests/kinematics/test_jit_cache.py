@@ -26,7 +26,7 @@ def clean_env(**extra: str) -> dict[str, str]:
 def test_the_cache_goes_to_the_user_cache_dir_and_the_notice_comes_once(tmp_path):
     env = clean_env(XDG_CACHE_HOME=str(tmp_path))
     cold = run_python(env)
-    assert cold.stdout.strip() == str(tmp_path / "armctl" / "numba")
+    assert cold.stdout.strip() == str(tmp_path / "armctl" / "numba" / _cache_dir.source_tag())
     assert cold.stderr.count("compiling armctl's kernels once") == 1
     assert len(cold.stderr.strip().splitlines()) == 1
     warm = run_python(env)  # the kernel is in the cache now: nothing to say
@@ -47,3 +47,31 @@ def test_a_cache_home_that_cannot_hold_a_directory_falls_back_to_a_temp_dir(tmp_
     path = _cache_dir.user_cache_dir()
     assert path.is_dir() and os.access(path, os.W_OK)
     assert not str(path).startswith(str(home))
+
+
+def test_a_changed_kernel_source_gets_its_own_cache(tmp_path):
+    """numba checks only the defining file's timestamp: a kernel that inlines a function from
+    a file changed since would load stale. The cache directory is named after the sources."""
+    package = tmp_path / "armctl"
+    (package / "kinematics" / "ik").mkdir(parents=True)
+    (package / "bench").mkdir()
+    step = package / "kinematics" / "ik" / "step.py"
+    step.write_text("RADIUS = 1\n")
+    (package / "kinematics" / "ik" / "kernel.py").write_text("from .step import RADIUS\n")
+    before = _cache_dir.source_tag(package)
+    step.write_text("RADIUS = 2\n")
+    assert _cache_dir.source_tag(package) != before
+    step.write_text("RADIUS = 1\n")
+    assert _cache_dir.source_tag(package) == before
+
+
+def test_old_versions_caches_are_removed_once_unused_for_weeks(tmp_path):
+    root = tmp_path / "numba"
+    root.mkdir()
+    stale, recent = root / ("a" * 16), root / ("b" * 16)
+    stale.mkdir()
+    recent.mkdir()
+    weeks_ago = os.stat(root).st_mtime - (_cache_dir.STALE_DAYS + 1) * 86400
+    os.utime(stale, (weeks_ago, weeks_ago))
+    here = _cache_dir.versioned(root, "c" * 16)
+    assert here.is_dir() and recent.is_dir() and not stale.exists()
