@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -71,6 +72,11 @@ def versioned(root: Path, tag: str) -> Path:
 def configure() -> None:
     if not os.environ.get("NUMBA_CACHE_DIR"):
         os.environ["NUMBA_CACHE_DIR"] = str(versioned(user_cache_dir(), source_tag()))
+    config = sys.modules.get("numba.core.config")
+    if config is not None and not config.CACHE_DIR:
+        # numba was imported first and read no NUMBA_CACHE_DIR: it would cache next to the
+        # sources, by their timestamps alone; its locators read this setting per kernel
+        config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
 
 
 configure()

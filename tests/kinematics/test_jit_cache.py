@@ -75,3 +75,14 @@ def test_old_versions_caches_are_removed_once_unused_for_weeks(tmp_path):
     os.utime(stale, (weeks_ago, weeks_ago))
     here = _cache_dir.versioned(root, "c" * 16)
     assert here.is_dir() and recent.is_dir() and not stale.exists()
+
+
+def test_numba_imported_before_armctl_still_caches_in_the_versioned_dir(tmp_path):
+    # numba reads NUMBA_CACHE_DIR once, at its import: a script that imports numba first
+    # would otherwise cache next to the sources, by their timestamps alone
+    snippet = ("import numba; from numba.core import config; import armctl.kinematics; "
+               "print(config.CACHE_DIR)")
+    out = subprocess.run([sys.executable, "-c", snippet],
+                         env=clean_env(XDG_CACHE_HOME=str(tmp_path)), capture_output=True,
+                         text=True, timeout=120, check=True)
+    assert out.stdout.strip() == str(tmp_path / "armctl" / "numba" / _cache_dir.source_tag())
