@@ -29,9 +29,14 @@ class SolverSettings:
     orientation_tolerance  an orientation target is reached when its angle error is below this
                (rad). 1e-3 rad is below one tick of a 4096-tick Dynamixel (1.53 mrad).
     max_step   the largest joint step per iteration (rad, max-norm); bigger steps scale down
-               uniformly, so the direction is kept.
+               uniformly, so the direction is kept. For dls it scales with the trust radius
+               (`max_error`): max_step · radius / max_error, so it holds as given whenever the
+               radius does not grow (obstacles, holds, one step of the control loop).
     max_error  Buss's D_max: the task error each iteration aims at is clamped to this length (m),
                so the linearisation is trusted only nearby (Buss & Kim 2005, sec. 4, ClampMag).
+               For dls it is the trust radius's start and floor: without obstacles or holds
+               the radius grows after a clamped step the linear model predicted well
+               (`ik.loop.next_radius`), so a far target takes a few long steps.
     alpha      a fixed step size for `transpose`; None uses Buss's α = ⟨e, JJᵀe⟩/⟨JJᵀe, JJᵀe⟩
                (Buss 2004, eq. 7).
     gamma_max  SDLS's largest joint change per singular vector (Buss & Kim 2005: π/4).

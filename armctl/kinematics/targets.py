@@ -126,18 +126,21 @@ def target_errors(pose: Pose, targets: Sequence[Target]) -> np.ndarray:
 
 
 def clamp_error(e: np.ndarray, targets: Sequence[Target], max_error: float,
-                max_angle: float) -> np.ndarray:
+                max_angle: float) -> tuple[np.ndarray, bool]:
     """Buss & Kim 2005, eq. (22) ClampMag per end effector: each target's position error is
-    shortened to at most D_max, an orientation error to at most `max_angle`, so one iteration
-    only trusts the linearisation nearby."""
+    shortened to at most `max_error` (the trust radius), an orientation error to at most
+    `max_angle`, so one iteration only trusts the linearisation nearby. Also returns whether a
+    position error was shortened."""
     out = e.copy()
+    cut = False
     r = 0
     for t in targets:
         norm = math.sqrt(out[r] * out[r] + out[r + 1] * out[r + 1])
         if norm > max_error:
             out[r:r + 2] *= max_error / norm
+            cut = True
         r += 2
         if t.orientation is not None:
             out[r] = max(-max_angle, min(max_angle, out[r]))
             r += 1
-    return out
+    return out, cut

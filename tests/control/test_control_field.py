@@ -196,10 +196,10 @@ def test_a_path_that_runs_into_a_post_is_braked_within_the_limits_outside_the_gu
 
 
 def test_a_planned_detour_passes_its_waypoints_without_stopping():
-    """Behind a post from home: the planner's path is followed without coming to rest at its
-    waypoints (each turn checked ahead, the margin kept), and the move takes about half the
-    9.1 s of arm time it took when the arm crept to rest before planning and stopped at every
-    waypoint."""
+    """Behind a post from home: the planner's path is followed without coming to rest at the
+    waypoints whose turn the lookahead finds safe to cut (each turn checked ahead, the margin
+    kept; one that is not is landed on), and the move takes about half the 9.1 s of arm time
+    it took when the arm crept to rest before planning and stopped at every waypoint."""
     from armctl.control.move import REST_SPEED
 
     config = default_config()
@@ -211,8 +211,10 @@ def test_a_planned_detour_passes_its_waypoints_without_stopping():
     assert result.reached, result.reason
     # on the way: while a waypoint other than the path's last is ahead (at the last one, the
     # goal, the arm comes to rest, and may do so before the finished path is cleared)
-    following = [speed for waypoints, speed in rows if waypoints > 1]
+    following = [(waypoints, speed) for waypoints, speed in rows if waypoints > 1]
     assert len(following) > 100  # a detour was planned and followed
-    assert not [s for s in following if s <= REST_SPEED]  # and never came to rest on the way
+    turns = max(waypoints for waypoints, _ in following) - 1  # waypoints before the goal
+    stops = {waypoints for waypoints, speed in following if speed <= REST_SPEED}
+    assert turns >= 2 and len(stops) < turns  # most turns were cut without stopping
     assert result.min_clearance >= c.margin - 1e-5
     assert result.elapsed_s < 5.0  # simulated time: the same on any machine

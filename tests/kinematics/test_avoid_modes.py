@@ -13,7 +13,7 @@ from armctl.kinematics.avoidance import (
     filter_for,
     make_step_filter,
 )
-from armctl.kinematics.clearance import geometry, min_clearance
+from armctl.kinematics.clearance import geometry, min_clearance, path_clearance
 from armctl.kinematics.fk import forward
 from armctl.kinematics.ik.loop import ik_step, iterate
 from armctl.kinematics.model import Arm, Link
@@ -42,6 +42,15 @@ def clearances_of(mode: str, cup: Circle = CUP) -> tuple[list[float], object]:
     return seen, run
 
 
+def swept_clearance(mode: str, cup: Circle = CUP) -> float:
+    """The clearance along the iterates as a robot would follow them (straight joint-space
+    segments between them): plain dls's far-reaching steps may jump over the cup."""
+    filt = make_step_filter(ARM, (cup,), settings(mode))
+    run = iterate(ARM, np.array(START), TARGET, settings(mode), step_filter=filt,
+                  record_path=True)
+    return path_clearance(geometry(ARM, (cup,)), run.path)
+
+
 def at_rest(arm: Arm, q: np.ndarray, problem: Problem) -> bool:
     """50 more control cycles move the tip by less than 1 mm (a redundant arm may still glide
     slowly through poses with the same error; that is convergence, not chatter)."""
@@ -60,8 +69,7 @@ def test_make_step_filter_picks_the_mode():
 
 
 def test_plain_ik_cuts_through_the_cup_but_constraint_keeps_the_margin_on_every_iterate():
-    plain, _ = clearances_of("none")
-    assert min(plain) < 0.0  # the scene really is a squeeze
+    assert swept_clearance("none") < 0.0  # the scene really is a squeeze
     kept, _ = clearances_of("constraint")
     assert min(kept) >= MARGIN - 1e-9  # the local solve alone presses against the cup...
     r = solve(Problem(ARM, START, TARGET, settings(), (CUP,)), path=True)
@@ -72,9 +80,8 @@ def test_plain_ik_cuts_through_the_cup_but_constraint_keeps_the_margin_on_every_
 
 def test_nullspace_keeps_farther_from_the_cup_than_plain_ik():
     elbow_cup = Circle((0.08, 0.16), 0.02)  # the plain path grazes it with the forearm
-    plain, _ = clearances_of("none", elbow_cup)
     pushed, run = clearances_of("nullspace", elbow_cup)
-    assert min(pushed) > min(plain) + 3e-3
+    assert swept_clearance("nullspace", elbow_cup) > swept_clearance("none", elbow_cup) + 3e-3
     assert run.status == "reached"
 
 

@@ -47,7 +47,7 @@ def test_a_retargeted_engine_solves_like_a_new_one() -> None:
     arm = default_config().arm
     settings = SolverSettings(max_iterations=30)
     first = (Target(arm.n - 1, (0.12, 0.1)),)
-    eng = Engine(arm, first, settings)
+    eng = Engine(arm, first, settings, filtered=True)
     rng = np.random.default_rng(1)
     for _ in range(20):
         q0 = rng.uniform(arm.lower, arm.upper)

@@ -60,7 +60,7 @@ class ConstrainedStep:
         if eng is None or not eng.retarget(targets):  # (a hold is never retargeted)
             if not step.supports(settings) or any(t.position is None for t in targets):
                 return iterate(arm, q0, targets, settings, self.filt).q
-            eng = self._engine = Engine(arm, targets, settings)
+            eng = self._engine = Engine(arm, targets, settings, filtered=True)
         eng.start(q0)
         q = eng.q.copy()
         if eng.worst <= settings.tolerance or settings.max_iterations < 1:

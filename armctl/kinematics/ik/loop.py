@@ -2,7 +2,10 @@
 loop to convergence (`iterate`).
 
 Every iteration (Buss 2004, sec. 5; Buss & Kim 2005, sec. 4):
-1. the task error is clamped per target to D_max (`settings.max_error`);
+1. the task error is clamped per target to a trust radius, which starts at D_max
+   (`settings.max_error`) and, for dls, grows after a clamped step the linear model predicted
+   well and halves (not below D_max) after one it predicted badly (`next_radius`); the joint
+   step's bound (`settings.max_step`, step 3) scales with it;
 2. the chosen method proposes Δθ; joints at a limit that the step would push further out lose
    their Jacobian column and the step is solved again, so the arm keeps moving on its free joints;
 3. the step is scaled down uniformly to `settings.max_step` and must not increase the summed
@@ -154,6 +157,7 @@ class _Proposal(NamedTuple):
     pose: Pose
     cost: _Cost
     damping: float  # λ for the next iteration
+    radius: float  # the trust radius for the next iteration
 
 
 def damping_floor(settings: SolverSettings, worst: float) -> float:
@@ -180,13 +184,16 @@ def _no_worse(new: _Cost, old: _Cost, tol: float) -> bool:
     return new.task <= old.task and (new.hold_worst <= tol or new.hold <= old.hold)
 
 
-def next_damping(lam: float, floor: float, cost: float, new_cost: float,
-                 predicted: float) -> float:
-    """Levenberg–Marquardt's λ update from the gain ratio ρ = actual / predicted decrease
-    (Marquardt 1963; Madsen, Nielsen & Tingleff 2004, sec. 3.2): a step that did much less than
-    the linear model promised (ρ < 1/4, e.g. swinging past a stretched pose to its mirror
-    image) doubles λ; one that did what it promised (ρ > 3/4) halves it, down to `floor`."""
-    rho = (cost - new_cost) / predicted if predicted > 0.0 else 0.0
+def gain_ratio(cost: float, new_cost: float, predicted: float) -> float:
+    """ρ = actual / predicted decrease of the summed squared error (0 when none was predicted)."""
+    return (cost - new_cost) / predicted if predicted > 0.0 else 0.0
+
+
+def next_damping(lam: float, floor: float, rho: float) -> float:
+    """Levenberg–Marquardt's λ update from the gain ratio ρ (Marquardt 1963; Madsen, Nielsen &
+    Tingleff 2004, sec. 3.2): a step that did much less than the linear model promised
+    (ρ < 1/4, e.g. swinging past a stretched pose to its mirror image) doubles λ; one that did
+    what it promised (ρ > 3/4) halves it, down to `floor`."""
     if rho < 0.25:
         return lam * 2.0
     if rho > 0.75:
@@ -194,34 +201,54 @@ def next_damping(lam: float, floor: float, cost: float, new_cost: float,
     return max(lam, floor)
 
 
+def next_radius(radius: float, max_error: float, rho: float, grows: bool) -> float:
+    """The trust radius the next error is clamped to (Nocedal & Wright 2006, Algorithm 4.1, with
+    Buss & Kim's D_max as its start and floor): ×`step.GROW` after a step that `grows` (it
+    was clamped, no target is held and no filter changes the steps) and did what the linear
+    model promised (ρ > 3/4), halved down to D_max after one that did not (ρ < 1/4). The joint
+    step's bound scales with it (max_step · radius / D_max). A far target is then reached in a
+    few long steps instead of many of D_max (or max_step) each: on `armctl bench ik`'s targets
+    the median dls solve takes 7 / 6 / 5 iterations at 3 / 6 / 12 links instead of 11 / 9 / 6.
+    Without growth (a filter, a hold: their first-order models are trusted only nearby) both
+    bounds stay as set."""
+    if rho < 0.25:
+        return max(radius * 0.5, max_error)
+    if rho > 0.75 and grows:
+        return radius * step.GROW
+    return radius
+
+
 def _propose(arm: Arm, q: np.ndarray, cost: _Cost, jac: np.ndarray, e: np.ndarray,
              e_full: np.ndarray, targets: Sequence[Target], settings: SolverSettings,
-             damping: float, split: TaskSplit, floor: float) -> _Proposal:
-    """The largest descending step of the method (step 3 of the module docstring)."""
+             damping: float, split: TaskSplit, floor: float, radius: float,
+             grows: bool) -> _Proposal:
+    """The largest descending step of the method (step 3 of the module docstring); `grows`:
+    whether `radius` may grow after it (`next_radius`)."""
     dls = settings.method == "dls"
     lam = damping
     shrink = 1.0
+    max_step = settings.max_step * (radius / settings.max_error)  # the radius scales both
     for _ in range(MAX_TRIES):
         dq = scale_step(limited_step(arm, q, jac, e, settings, lam, split.groups, split.hold)
-                        * shrink, settings.max_step)
+                        * shrink, max_step)
         q_try = arm.clamp(q + dq)
         pose = forward(arm, q_try)
         c = _cost(pose, targets, split)
         if _no_worse(c, cost, settings.tolerance):
             step = q_try - q
             if not dls:
-                return _Proposal(step, q_try, pose, c, damping)
+                return _Proposal(step, q_try, pose, c, damping, radius)
             left = e_full - jac @ step  # the linear model's error after the step
             if split.hold is not None:
                 left = left[~split.hold]  # λ damps the secondary task: its model is judged
-            predicted = cost.task - float(left @ left)
-            return _Proposal(step, q_try, pose, c,
-                             next_damping(lam, floor, cost.task, c.task, predicted))
+            rho = gain_ratio(cost.task, c.task, cost.task - float(left @ left))
+            return _Proposal(step, q_try, pose, c, next_damping(lam, floor, rho),
+                             next_radius(radius, settings.max_error, rho, grows))
         if dls:
             lam = max(lam, MIN_DAMPING) * 4.0
         else:
             shrink *= 0.5
-    return _Proposal(np.zeros(arm.n), q, forward(arm, q), cost, lam if dls else damping)
+    return _Proposal(np.zeros(arm.n), q, forward(arm, q), cost, lam if dls else damping, radius)
 
 
 def _apply_filter(arm: Arm, ctx: StepContext, step_filter: StepFilter) -> np.ndarray:
@@ -285,11 +312,13 @@ class Engine:
     caller that solves again (the control loop, every cycle, toward a goal that moves:
     `retarget`) keeps one."""
 
-    def __init__(self, arm: Arm, targets: tuple[Target, ...], settings: SolverSettings) -> None:
+    def __init__(self, arm: Arm, targets: tuple[Target, ...], settings: SolverSettings,
+                 filtered: bool = False) -> None:
         self.targets = targets
         self.arrays = step.arm_arrays(arm)
         self.tgt = step.pack_targets(targets)
-        self.prm = step.params(arm.base, settings)
+        self.filtered = filtered
+        self.prm = step.params(arm.base, settings, not filtered)
         n, m = arm.n, sum(t.rows for t in targets)
         ws = self.ws = np.empty(step.work_size(n, m))
         self.st = np.empty(step.N_STATE)
@@ -354,13 +383,16 @@ class Reference:
     pose, Jacobian, clamped error, trial and proposal of the last `propose`): the tests compare
     the two iterate for iterate."""
 
-    def __init__(self, arm: Arm, targets: tuple[Target, ...], settings: SolverSettings) -> None:
+    def __init__(self, arm: Arm, targets: tuple[Target, ...], settings: SolverSettings,
+                 filtered: bool = False) -> None:
         self.arm, self.targets, self.settings = arm, targets, settings
         self.split = split_task(targets)
+        self.grows = not filtered and self.split.hold is None
 
     def start(self, q0: np.ndarray) -> None:
         self.q = self.arm.clamp(np.asarray(q0, dtype=float))
         self.lam = max(self.settings.damping, MIN_DAMPING)
+        self.radius = self.settings.max_error
         self.settle(self.q)
 
     @property
@@ -373,11 +405,12 @@ class Reference:
 
     def propose(self, q: np.ndarray, floor: float) -> bool:
         self.jac = task_jacobian(self.arm, self._pose, self.targets)
-        self.ec = clamp_error(self._e, self.targets, self.settings.max_error,
-                              self.settings.gamma_max)
+        self.ec, cut = clamp_error(self._e, self.targets, self.radius, self.settings.gamma_max)
         prop = _propose(self.arm, q, self._cost, self.jac, self.ec, self._e, self.targets,
-                        self.settings, self.lam, self.split, floor)
-        self.lam, self.taken, self.q_try = prop.damping, prop.dq, prop.q
+                        self.settings, self.lam, self.split, floor, self.radius,
+                        cut and self.grows)
+        self.lam, self.radius = prop.damping, prop.radius
+        self.taken, self.q_try = prop.dq, prop.q
         moved = prop.q is not q
         if moved:
             self._take(prop.pose)
@@ -406,12 +439,13 @@ def _use_compiled(settings: SolverSettings, compiled: bool | None) -> bool:
 
 
 def _stepper(arm: Arm, targets: tuple[Target, ...], settings: SolverSettings,
-             compiled: bool | None, engine: Engine | None = None) -> Engine | Reference:
+             compiled: bool | None, filtered: bool,
+             engine: Engine | None = None) -> Engine | Reference:
     if not _use_compiled(settings, compiled):
-        return Reference(arm, targets, settings)
-    if engine is not None and engine.retarget(targets):
+        return Reference(arm, targets, settings, filtered)
+    if engine is not None and engine.filtered == filtered and engine.retarget(targets):
         return engine
-    return Engine(arm, targets, settings)
+    return Engine(arm, targets, settings, filtered)
 
 
 def ik_step(arm: Arm, q: np.ndarray, targets: Sequence[Target], settings: SolverSettings,
@@ -424,7 +458,7 @@ def ik_step(arm: Arm, q: np.ndarray, targets: Sequence[Target], settings: Solver
     """
     q = arm.clamp(np.asarray(q, dtype=float))
     targets = resolve_holds(arm, q, targets)
-    eng = _stepper(arm, targets, settings, compiled)
+    eng = _stepper(arm, targets, settings, compiled, step_filter is not None)
     eng.start(q)
     floor = max(settings.damping, MIN_DAMPING)
     if step_filter is not None:
@@ -449,7 +483,7 @@ def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: Solve
     targets = resolve_holds(arm, q, targets)
     if step_filter is None and on_iterate is None and _use_compiled(settings, compiled):
         return _run(arm, q, targets, settings, record_path)
-    eng = _stepper(arm, targets, settings, compiled, engine)
+    eng = _stepper(arm, targets, settings, compiled, step_filter is not None, engine)
     eng.start(q)
     q = eng.q.copy()
     path = [q] if record_path else None

@@ -59,11 +59,15 @@ T_LINK, T_X, T_Y, T_HAS_ORI, T_ORI, T_HELD = range(6)
 T_COLS = 6
 # parameters (`pack_params`)
 (P_METHOD, P_DAMPING, P_TOL, P_MAXIT, P_MAXSTEP, P_MAXERR, P_GAMMA, P_ALPHA, P_REST, P_BASEX,
- P_BASEY) = range(11)
-N_PARAMS = 11
-# the iteration's state (`begin`): λ, the free targets' Σe², the worst error, the holds' Σe²
-S_LAM, S_COST, S_WORST, S_COST_H = range(4)
-N_STATE = 4
+ P_BASEY, P_GROW) = range(12)
+N_PARAMS = 12
+# dls's trust radius grows by GROW after a clamped step the model predicted well (measured
+# against Nocedal & Wright's 2 on `armctl bench ik`'s targets: 1 fewer iteration at 6 links)
+GROW = 4.0
+# the iteration's state (`begin`): λ, the free targets' Σe², the worst error, the holds' Σe²,
+# the trust radius the position errors are clamped to
+S_LAM, S_COST, S_WORST, S_COST_H, S_RADIUS = range(5)
+N_STATE = 5
 
 
 class ArmArrays(NamedTuple):
@@ -80,7 +84,11 @@ def arm_arrays(arm: Arm) -> ArmArrays:
     return ArmArrays(arm.parents, arm.lengths, arm.lower, arm.upper)
 
 
-def pack_params(base: tuple[float, float], settings: SolverSettings) -> np.ndarray:
+def pack_params(base: tuple[float, float], settings: SolverSettings,
+                grow: bool = True) -> np.ndarray:
+    """The settings as the kernels read them. `grow=False` keeps dls's trust radius at D_max:
+    for a loop whose steps a filter changes (obstacle avoidance: the velocity dampers and the
+    null-space motion are first-order, trusted only for short steps)."""
     p = np.empty(N_PARAMS)
     p[P_METHOD] = METHODS[settings.method]
     p[P_DAMPING] = settings.damping
@@ -94,17 +102,18 @@ def pack_params(base: tuple[float, float], settings: SolverSettings) -> np.ndarr
         p[P_ALPHA] = settings.gamma_max
     p[P_REST] = settings.rest_step
     p[P_BASEX], p[P_BASEY] = base
+    p[P_GROW] = GROW if grow else 1.0
     if settings.method in ("pinv", "sdls"):  # their kernels alone compile the SVD (svd_methods)
         p.flags.writeable = False
     return p
 
 
 @lru_cache(maxsize=256)
-def params(base: tuple[float, float], settings: SolverSettings) -> np.ndarray:
+def params(base: tuple[float, float], settings: SolverSettings, grow: bool = True) -> np.ndarray:
     """`pack_params`, built once per (base, settings); shared, so never written (the kernels
     only read it; a read-only flag would make numba compile a second specialisation: pinv's
     and sdls's are read-only for that, `svd_methods.method_code`)."""
-    return pack_params(base, settings)
+    return pack_params(base, settings, grow)
 
 
 def pack_targets(targets: tuple[Target, ...] | list[Target]) -> np.ndarray:
@@ -224,8 +233,10 @@ def _jacobian(parents, tgt, starts, tips, jac):
 
 @njit(inline="always")
 def _clamp(tgt, e, ec, max_error, max_angle):
-    """Buss & Kim 2005, eq. (22) ClampMag per target: position error to D_max, angle to γ."""
+    """Buss & Kim 2005, eq. (22) ClampMag per target: position error to D_max, angle to γ.
+    Returns whether a position error was cut (the trust radius may then grow)."""
     r = 0
+    cut = False
     for k in range(tgt.shape[0]):
         ex = e[r]
         ey = e[r + 1]
@@ -233,12 +244,14 @@ def _clamp(tgt, e, ec, max_error, max_angle):
         if norm > max_error:
             ex *= max_error / norm
             ey *= max_error / norm
+            cut = True
         ec[r] = ex
         ec[r + 1] = ey
         r += 2
         if tgt[k, T_HAS_ORI] != 0.0:
             ec[r] = min(max(e[r], -max_angle), max_angle)
             r += 1
+    return cut
 
 
 @njit(inline="always")
@@ -490,6 +503,7 @@ def begin(parents, lengths, lower, upper, tgt, prm, q0, q, st, ws):
     st[S_COST] = cost
     st[S_WORST] = worst
     st[S_COST_H] = cost_h
+    st[S_RADIUS] = prm[P_MAXERR]
     return held
 
 
@@ -506,12 +520,13 @@ def propose(parents, lengths, lower, upper, tgt, prm, q, st, ws, mh, floor):
         views(ws, n, m)
     method = svd_methods.method_code(prm, P_METHOD)
     tol = prm[P_TOL]
-    max_step = prm[P_MAXSTEP]
+    max_step = prm[P_MAXSTEP] * (st[S_RADIUS] / prm[P_MAXERR])  # the radius scales both bounds
     alpha = prm[P_ALPHA]
     cost = st[S_COST]
     cost_h = st[S_COST_H]
     _jacobian(parents, tgt, starts, tips, jac)
-    _clamp(tgt, e, ec, prm[P_MAXERR], prm[P_GAMMA])
+    radius = st[S_RADIUS]
+    cut = _clamp(tgt, e, ec, radius, prm[P_GAMMA])
     for r in range(m):
         e0[r] = e[r]
     at_bound = False
@@ -563,8 +578,11 @@ def propose(parents, lengths, lower, upper, tgt, prm, q, st, ws, mh, floor):
                 rho = (cost - c) / predicted if predicted > 0.0 else 0.0
                 if rho < 0.25:
                     st[S_LAM] = lam_try * 2.0
+                    st[S_RADIUS] = max(radius * 0.5, prm[P_MAXERR])
                 elif rho > 0.75:
                     st[S_LAM] = max(lam_try * 0.5, floor)
+                    if cut and mh == 0:  # a hold's path stays close to its manifold
+                        st[S_RADIUS] = radius * prm[P_GROW]
                 else:
                     st[S_LAM] = max(lam_try, floor)
             for j in range(n):
