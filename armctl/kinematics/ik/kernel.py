@@ -15,6 +15,7 @@ from collections.abc import Callable
 from functools import lru_cache
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from armctl.kinematics.ik import step
@@ -186,17 +187,18 @@ class TipPlan(NamedTuple):
 @lru_cache(maxsize=64)
 def tip_plan(arm: Arm, settings: SolverSettings) -> TipPlan | None:
     """The `TipPlan` of (arm, settings), built once per pair; None when the kernel has not the
-    method. The first one of a kind loads the kernel (from numba's cache, or compiles it) by a
-    tiny solve, so that no timed solve measures loading. The plan is read-only when the
-    parameters are (pinv, sdls: `svd_methods.method_code` specialises on that)."""
+    method. Its `solve` is `_solve_tip`'s compiled overload for exactly these argument types
+    (numba's `Dispatcher.compile`: loaded from the cache, or compiled, now, so that no timed
+    solve measures loading), called without the dispatcher's per-call type matching: a sixth
+    of a 3-link solve. The types are fixed here: parents and plan as given, q a C-contiguous
+    float64 vector, link an int, x and y floats (what `solve._lone_tip` passes). The plan is
+    read-only when the parameters are (pinv, sdls: `svd_methods.method_code` specialises on
+    that)."""
     if not supports(settings):
         return None
-    one, prm = _warm_params(settings)
-    key = ("tip", bool(prm.flags.writeable))
-    if key not in _warmed:
-        _solve_tip(one.parents, _plan(one, prm), np.zeros(1), 0, 0.5, 0.5)
-        _warmed.add(key)
-    return TipPlan(_solve_tip, arm.parents, _plan(arm, step.pack_params(arm.base, settings)))
+    plan = _plan(arm, step.pack_params(arm.base, settings))
+    sig = tuple(numba.typeof(a) for a in (arm.parents, plan, np.zeros(arm.n), 0, 0.5, 0.5))
+    return TipPlan(_solve_tip.compile(sig), arm.parents, plan)
 
 
 def _plan(arm: Arm, prm: np.ndarray) -> np.ndarray:
