@@ -19,7 +19,9 @@ import gc
 import json
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import replace
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -71,23 +73,36 @@ def unreachable(arm: Arm, count: int, rng: np.random.Generator) -> np.ndarray:
     return np.c_[dist * np.cos(angle), dist * np.sin(angle)]
 
 
-def _time_solves(problems: list[Problem]) -> tuple[list[Any], np.ndarray]:
-    """Each problem solved once, fresh (its one-off packing included), timed around the call;
-    the garbage collector is paused meanwhile, as timeit does."""
-    solve(replace(problems[0]))  # warm up: load the kernel, fill caches
-    results, times = [], []
+def _time_calls(call: Callable[[Any], Any], args: Sequence[Any],
+                out: list[float]) -> list[Any]:
+    """call(a) for each a, each call timed (s, appended to out); the garbage collector is
+    paused meanwhile, as timeit does."""
+    results = []
     gc_was_on = gc.isenabled()
     gc.disable()
     try:
-        for p in problems:
+        for a in args:
             t0 = time.perf_counter()
-            r = solve(p)
-            times.append(time.perf_counter() - t0)
+            r = call(a)
+            out.append(time.perf_counter() - t0)
             results.append(r)
     finally:
         if gc_was_on:
             gc.enable()
-    return results, np.array(times) * 1e6
+    return results
+
+
+def _time_solves(problems: list[Problem], out: list[float]) -> list[Any]:
+    """Each problem solved once, fresh (its one-off packing included), timed around the call
+    (s, appended to out), after one untimed solve that loads the kernel and fills caches."""
+    solve(replace(problems[0]))
+    return _time_calls(solve, problems, out)
+
+
+def _solves_us(problems: list[Problem]) -> tuple[list[Any], np.ndarray]:
+    out: list[float] = []
+    results = _time_solves(problems, out)
+    return results, np.array(out) * 1e6
 
 
 def single_rows(count: int, seed: int) -> list[dict[str, Any]]:
@@ -102,11 +117,11 @@ def single_rows(count: int, seed: int) -> list[dict[str, Any]]:
             s = SolverSettings(method=method)
             make = [Problem(arm, start_pose(n), (Target(n - 1, (float(x), float(y))),), s)
                     for x, y in near]
-            res, t = _time_solves(make)
+            res, t = _solves_us(make)
             ok = np.array([r.status == "reached" for r in res])
             make_far = [Problem(arm, start_pose(n), (Target(n - 1, (float(x), float(y))),), s)
                         for x, y in far]
-            res_far, t_far = _time_solves(make_far)
+            res_far, t_far = _solves_us(make_far)
             ok_far = np.array([r.status == "unreachable"
                                and abs(r.error - g) <= UNREACHABLE_SLACK_M
                                for r, g in zip(res_far, gap, strict=True)])
@@ -167,9 +182,14 @@ def _rtb_chain(arm: Arm) -> Any:
     return ets
 
 
-def peer_rows(count: int, seed: int) -> list[dict[str, Any]]:
+def peer_rows(count: int, seed: int, rounds: int = 4) -> list[dict[str, Any]]:
     """armctl's single dls solve against roboticstoolbox's `ik_LM` on the same targets (x, y
-    only: mask [1, 1, 0, 0, 0, 0]), each timed per call; median µs and the ratio."""
+    only: mask [1, 1, 0, 0, 0, 0]), each timed per call; median µs and the ratio.
+
+    Each solver is timed in passes over all the targets (every call a fresh solve: neither
+    keeps an answer), `rounds` passes each, after one warm-up pass each, in the order A B B A
+    A B ...: the solver timed first would otherwise also be the one that meets a CPU whose
+    clock is still rising after start-up. Without roboticstoolbox only armctl's row."""
     rows = []
     for n in LINK_COUNTS:
         arm = bench_arm(n)
@@ -177,29 +197,39 @@ def peer_rows(count: int, seed: int) -> list[dict[str, Any]]:
         near = reachable(arm, count, np.random.default_rng(seed + 200 + n))
         problems = [Problem(arm, start_pose(n), (Target(n - 1, (float(x), float(y))),))
                     for x, y in near]
-        res, t = _time_solves(problems)
-        row: dict[str, Any] = {"links": n, "armctl_median_us": float(np.median(t)),
-                               "armctl_reached_pct": 100.0 * float(np.mean(
-                                   [r.status == "reached" for r in res]))}
+        solve(replace(problems[0]))  # load the kernel, fill caches
+        solvers: list[tuple[Callable[[Any], Any], Sequence[Any]]] = [(solve, problems)]
         if ets is not None:
-            from spatialmath import SE3
-
             q0 = np.array(start_pose(n))
             mask = np.array([1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
-            goals = [SE3(float(x), float(y), 0.0).A for x, y in near]
-            ets.ik_LM(goals[0], q0=q0, mask=mask, tol=1e-8)  # warm up
-            times, ok = [], []
-            for goal in goals:
-                t0 = time.perf_counter()
-                sol = ets.ik_LM(goal, q0=q0, mask=mask, tol=1e-8)
-                times.append(time.perf_counter() - t0)
-                tip = forward(arm, np.asarray(sol[0], dtype=float)).tips[-1]
-                ok.append(math.hypot(tip[0] - goal[0, 3], tip[1] - goal[1, 3]) <= 1e-4)
-            row["rtb_ik_LM_median_us"] = float(np.median(times)) * 1e6
-            row["rtb_reached_pct"] = 100.0 * float(np.mean(ok))
+            solvers.append((partial(ets.ik_LM, q0=q0, mask=mask, tol=1e-8), _peer_goals(near)))
+        times: list[list[float]] = [[] for _ in solvers]
+        answers = [_time_calls(call, args, []) for call, args in solvers]  # the warm-up
+        for k in range(rounds):
+            for i in (range(len(solvers)) if k % 2 == 0 else reversed(range(len(solvers)))):
+                _time_calls(*solvers[i], times[i])
+        row: dict[str, Any] = {"links": n, "armctl_median_us": float(np.median(times[0])) * 1e6,
+                               "armctl_reached_pct": 100.0 * float(np.mean(
+                                   [r.status == "reached" for r in answers[0]]))}
+        if ets is not None:
+            row["rtb_ik_LM_median_us"] = float(np.median(times[1])) * 1e6
+            row["rtb_reached_pct"] = 100.0 * float(np.mean(
+                [_peer_reached(arm, sol[0], goal)
+                 for sol, goal in zip(answers[1], solvers[1][1], strict=True)]))
             row["speedup"] = row["rtb_ik_LM_median_us"] / row["armctl_median_us"]
         rows.append(row)
     return rows
+
+
+def _peer_goals(xy: np.ndarray) -> list[np.ndarray]:
+    from spatialmath import SE3  # installed with roboticstoolbox
+
+    return [SE3(float(x), float(y), 0.0).A for x, y in xy]
+
+
+def _peer_reached(arm: Arm, q: Any, goal: np.ndarray) -> bool:
+    tip = forward(arm, np.asarray(q, dtype=float)).tips[-1]
+    return math.hypot(tip[0] - goal[0, 3], tip[1] - goal[1, 3]) <= 1e-4
 
 
 def numpy_batch_dls(arm: Arm, xy: np.ndarray, q0: np.ndarray, settings: SolverSettings,
