@@ -206,7 +206,8 @@ def _solve_rows(geo, tgt_xy, prm, q0, q_out, status, error, iterations, lo, hi):
                 error[i] = w
                 iterations[i] = 0
                 continue
-            s, w, k = run(parents, lengths, lower, upper, tgt, prm, seed, no_rec, 0, q_out[i], ws)
+            s, w, k = run(parents, lengths, lower, upper, tgt, prm, seed, no_rec, step.ROW[0],
+                          q_out[i], ws)
             if s != 0 and w > max(0.0, math.hypot(gx - bx, gy - by) - reach) + tol:
                 s2, w2, k2, _ = _solve_one(parents, lengths, lower, upper, tgt, prm, q0[i],
                                             no_rec, q_alt, ws)

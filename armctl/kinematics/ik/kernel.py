@@ -76,7 +76,7 @@ def _solve_one(parents, lengths, lower, upper, tgt, prm, q0, path, q, ws):
     The arm comes as its four arrays, not as an `ArmArrays` tuple: numba's dispatcher types a
     tuple argument in Python (~2 µs a call), an array in C. The retry's arrays are rows of ws
     (`step.R_SEED`…), so nothing is allocated."""
-    status, worst, k = run(parents, lengths, lower, upper, tgt, prm, q0, path, 0, q, ws)
+    status, worst, k = run(parents, lengths, lower, upper, tgt, prm, q0, path, step.ROW[0], q, ws)
     if status == 0 or tgt.shape[0] != 1 or tgt[0, step.T_HAS_ORI] != 0.0:
         return status, worst, k, k + 1
     n = q0.shape[0]
@@ -108,10 +108,10 @@ def _solve_one(parents, lengths, lower, upper, tgt, prm, q0, path, q, ws):
     if path.shape[0] > 0:
         for j in range(n):
             keep[j] = path[0, j]
-    s2, w2, k2 = run(parents, lengths, lower, upper, tgt, prm, seed, path, 1, q_retry, ws)
+    s2, w2, k2 = run(parents, lengths, lower, upper, tgt, prm, seed, path, step.ROW[1], q_retry, ws)
     if w2 >= worst:
         if path.shape[0] > 0:  # the first run's path was overwritten: run it again
-            run(parents, lengths, lower, upper, tgt, prm, q0, path, 0, q, ws)
+            run(parents, lengths, lower, upper, tgt, prm, q0, path, step.ROW[0], q, ws)
         return status, worst, k, k + 1
     if path.shape[0] > 0:
         for j in range(n):

@@ -633,6 +633,11 @@ def _record(path, row, q):
         path[row, j] = q[j]
 
 
+# `run`'s first path row, for kernels to pass as ROW[0] or ROW[1]: numba types a constant
+# argument as a literal and would compile `run` once per value (~1.6 s more of a cold start)
+ROW = np.array([0, 1], dtype=np.int64)
+
+
 @njit(**NO_REFCOUNT)
 def run(parents, lengths, lower, upper, tgt, prm, q0, path, row0, q, ws):
     """The loop, without a step filter: `propose` and move until reached, at rest or out of
