@@ -101,16 +101,3 @@ class Result(NamedTuple):
         if self.path is not None:
             out["path"] = [[float(v) for v in row] for row in self.path]
         return out
-
-
-_tuple_new = tuple.__new__
-
-
-def plain_result(status: str, q: np.ndarray, error: float, iterations: int, time_ms: float,
-                 name: str) -> Result:
-    """`Result(status, q, error, iterations, None, time_ms, name=name)`, every other field at
-    its default, built by tuple.__new__: NamedTuple's own __new__ is a Python function whose
-    call is a tenth of a 3-link solve (~0.3 µs). tests/kinematics/test_solve_policy.py checks
-    that the two are equal."""
-    return _tuple_new(Result, (status, q, error, iterations, None, time_ms, None, name, None,
-                               False, ""))

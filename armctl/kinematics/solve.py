@@ -56,7 +56,7 @@ from armctl.kinematics.jit import search_clock
 from armctl.kinematics.model import Arm
 from armctl.kinematics.obstacles import Circle, HalfPlane, Obstacle
 from armctl.kinematics.planning import Budget, Space
-from armctl.kinematics.records import STATUSES, Problem, Result, plain_result
+from armctl.kinematics.records import STATUSES, Problem, Result
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.targets import Target, resolve_holds
 
@@ -88,7 +88,7 @@ def solve(problem: Problem, path: bool = False, time_limit: float | None = None)
     expires stops and the result has `cut_short` set.
     """
     t0 = perf_counter()
-    if not problem.obstacles and not path:
+    if not path and not problem.obstacles and len(problem.targets) == 1:
         done = _lone_tip(problem, t0)
         if done is not None:
             return done
@@ -104,6 +104,7 @@ def solve(problem: Problem, path: bool = False, time_limit: float | None = None)
 
 
 _last_tip: tuple[Any, ...] = (None, None, None, None, None)  # arm, settings, kernel.TipPlan's
+_new_result = tuple.__new__
 
 
 def _lone_tip(problem: Problem, t0: float) -> Result | None:
@@ -111,12 +112,11 @@ def _lone_tip(problem: Problem, t0: float) -> Result | None:
     call (`kernel._solve_tip`, the same `_solve_one` as every other obstacle-free solve, so the
     same answer bit for bit), with only its target and start packed per call: the arm's and
     settings' arrays come from the last (arm, settings) pair by identity, else `tip_plan`'s
-    cache by value. None when the problem is not of that kind (the general path solves it)."""
+    cache by value. None when the problem is not of that kind (the general path solves it).
+    The Result is built by tuple.__new__: NamedTuple's own __new__ is a Python call, and a
+    3-link solve takes ~3 µs, each Python call around it 2 % of that."""
     global _last_tip
-    targets = problem.targets
-    if len(targets) != 1:
-        return None
-    t = targets[0]
+    t = problem.targets[0]
     if t.position is None or t.orientation is not None or t.hold:
         return None
     arm, settings = problem.arm, problem.solver
@@ -132,8 +132,8 @@ def _lone_tip(problem: Problem, t0: float) -> Result | None:
     code, worst, k = fn(parents, plan, q, t.link, x, y)
     if code == 1 and worst > distance_bound(arm, t) + settings.tolerance:
         return None  # at rest short of what geometry forces: the restarts (`_restarted`)
-    return plain_result(STATUS_NAMES[code], q, worst, k, (perf_counter() - t0) * 1e3,
-                        problem.name)
+    return _new_result(Result, (STATUS_NAMES[code], q, worst, k, None,
+                                (perf_counter() - t0) * 1e3, None, problem.name, None, False, ""))
 
 
 def _judged(problem: Problem, r: Result) -> Result:

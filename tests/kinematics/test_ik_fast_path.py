@@ -11,7 +11,7 @@ import numpy as np
 from armctl.kinematics.fk import forward
 from armctl.kinematics.free import solve_free
 from armctl.kinematics.model import Arm, Link
-from armctl.kinematics.records import Problem, Result, plain_result
+from armctl.kinematics.records import Problem, Result
 from armctl.kinematics.settings import SolverSettings
 from armctl.kinematics.solve import solve
 from armctl.kinematics.targets import Target
@@ -74,9 +74,13 @@ def test_a_problem_without_settings_shares_the_one_default() -> None:
     assert a.solver is b.solver and a.solver == SolverSettings()
 
 
-def test_plain_result_is_the_result_its_constructor_builds() -> None:
-    q = np.array([0.1, 0.2])
-    built = plain_result("reached", q, 1e-5, 7, 0.25, "p")
+def test_a_lone_tip_result_is_the_result_its_constructor_builds() -> None:
+    # solve() builds it by tuple.__new__ (NamedTuple's own __new__ is a Python call, a tenth of
+    # a 3-link solve): every field must be what the constructor would give
+    arm = Arm.serial([0.1, 0.1])
+    built = solve(Problem(arm, (0.0, 0.3), (Target(1, (0.1, 0.1)),), name="p"))
     assert type(built) is Result
-    assert built == Result("reached", q, 1e-5, 7, None, 0.25, name="p")
-    assert built.to_json() == Result("reached", q, 1e-5, 7, None, 0.25, name="p").to_json()
+    made = Result(built.status, built.q, built.error, built.iterations, None, built.time_ms,
+                  name="p")
+    assert built == made and built.to_json() == made.to_json()
+    assert built.status == "reached" and built.time_ms > 0.0
