@@ -483,15 +483,21 @@ def _global(geo: Geometry, start: np.ndarray, targets: tuple[Target, ...],
     # they beat that
     poses, spent = planning.nearest_free_poses(space, targets, settings, rng, make)
     iters += spent
-    for err, candidate in poses[:CANDIDATES]:
-        if err >= min(local_error, best.error) - 1e-3 or budget.exhausted:
+    better = [(err, q) for err, q in poses[:CANDIDATES]
+              if err < min(local_error, best.error) - 1e-3]
+    # one search toward all of them at once (RRT-Connect from every candidate: the poses of
+    # one basin are connected by the same hard passage, and one by one, each with a share of
+    # the budget, none got through), then again toward those nearer than the one it reached
+    while better and not budget.exhausted:
+        way = planning.rrt_connect(space, start, [q for _, q in better], rng, budget,
+                                   CONNECT_NODES * len(better), tree)
+        if way is None:
             break
-        way = planning.rrt_connect(space, start, [candidate], rng, budget,
-                                   CONNECT_NODES, tree)
-        if way is not None:
-            best = _Found("blocked", candidate, err, planning.shortcut(space, way, rng), 0,
-                          best.free_reached)
-            break
+        k = next(i for i, (_, q) in enumerate(better) if np.array_equal(q, way[-1]))
+        err, candidate = better[k]
+        best = _Found("blocked", candidate, err, planning.shortcut(space, way, rng), 0,
+                      best.free_reached)
+        better = better[:k]
     return done(best, iters)
 
 

@@ -85,6 +85,24 @@ def test_a_target_inside_a_circle_ends_near_the_floor_and_fast():
     assert heldout.dense_check(arm, (circle,), result.path)[0] >= 0.002 - 2.5e-4
 
 
+def test_an_out_of_reach_target_behind_a_circle_gets_the_pose_near_the_floor():
+    """`armctl bench avoid --seed 3`'s impossible-009: the stretched pose toward the target
+    crosses a circle, the global search finds poses bent round it 3 mm above the floor, but
+    they lie behind a narrow passage. Tried one by one, each with a sixth of the budget, none
+    was connected to the start (the answer stayed 10 mm above the floor); searched for at once,
+    they are."""
+    from armctl.bench import avoid, scenes
+
+    scene = scenes.generate("impossible", 40, 3)[9]
+    settings = avoid.settings_for("constraint")
+    problem = Problem(scene.arm, scene.start, scene.targets, settings, scene.obstacles)
+    result = solve(problem, path=True)
+    floor = error_floor(scene.arm, scene.targets, scene.obstacles, settings.margin)
+    assert result.status == "unreachable"
+    assert result.error <= floor + 5e-3
+    assert result.min_clearance >= settings.margin - 2e-4
+
+
 def test_dense_check_sees_a_collision_between_clear_waypoints():
     arm = Arm.serial([0.1, 0.1], [(-3.0, 3.0)] * 2, [0.005] * 2)
     circle = Circle((0.0, 0.15), 0.02)  # on the way from pointing along +x to along -x
