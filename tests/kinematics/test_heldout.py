@@ -103,6 +103,20 @@ def test_an_out_of_reach_target_behind_a_circle_gets_the_pose_near_the_floor():
     assert result.min_clearance >= settings.margin - 2e-4
 
 
+def test_a_stretched_pose_against_circles_stays_at_rest_under_the_control_step():
+    """`heldout-impossible-beyond-001` (seed 0): stretched toward a target out of reach between
+    circles, the constrained step's full steps slid along the boundary and back (0.13 rad, the
+    tip 1-5 mm) for ever; a step that would increase the error is now halved, down to none,
+    so 50 more control steps from the answer leave the tip where it is."""
+    scene = next(s for s in heldout.generate("heldout-impossible", 30, 0)
+                 if s.name.endswith("beyond-001"))
+    problem = Problem(scene.arm, scene.start, scene.targets, heldout.settings(),
+                      scene.obstacles)
+    result = solve(problem, path=True)
+    assert result.status == "unreachable"
+    assert heldout._at_rest(scene, result.q)
+
+
 def test_dense_check_sees_a_collision_between_clear_waypoints():
     arm = Arm.serial([0.1, 0.1], [(-3.0, 3.0)] * 2, [0.005] * 2)
     circle = Circle((0.0, 0.15), 0.02)  # on the way from pointing along +x to along -x

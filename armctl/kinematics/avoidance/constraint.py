@@ -41,7 +41,7 @@ from collections.abc import Sequence
 import daqp
 import numpy as np
 
-from armctl.kinematics.clearance import Geometry
+from armctl.kinematics.clearance import Geometry, clearance_at
 from armctl.kinematics.ik.loop import StepContext
 from armctl.kinematics.jit import njit
 from armctl.kinematics.numeric import pair_gap, pair_gradient, pose, self_gap_bound
@@ -213,6 +213,10 @@ class ConstraintFilter:
         self._rows = np.empty((rows, n))
         self._bl, self._bu = np.empty(n + rows), np.empty(n + rows)
         self._sense = np.zeros(n + rows, dtype=np.intc)
+
+    def clearance(self, q: np.ndarray) -> float:
+        """The pose's clearance (`ik.loop._descending` checks a shortened step with it)."""
+        return clearance_at(self.geo, q)
 
     def __call__(self, ctx: StepContext) -> np.ndarray:
         return self.filter_arrays(ctx.q, ctx.jacobian, ctx.error, ctx.dq_task, ctx.targets,

@@ -286,23 +286,60 @@ def _move(q, dq, lower, upper, max_step, out):
     return True
 
 
+HALVINGS = 6  # a filtered step that would increase the error is halved at most this often
+
+
 def filtered_step(eng: Engine | Reference, q: np.ndarray, floor: float, arm: Arm,
                   targets: tuple[Target, ...], settings: SolverSettings,
                   step_filter: StepFilter) -> np.ndarray:
     """One iteration under a step filter from q, whose pose and error `eng` holds (after
     `start` or `settle` at q): the proposal (λ floor `floor`), the filter's step, scaled to
-    max_step and clipped to the limits; the next q, a new array. A filter with a
+    max_step and clipped to the limits (`_descending` then halves it where it would increase
+    the error); the next q, a new array, at which `eng` is left settled. A filter with a
     `filter_arrays(q, jacobian, error, dq_task, targets, max_step)` method (the constraint
     filter) gets the engine's scratch as it is, read-only and not kept; any other gets a
     `StepContext` of copies."""
+    before = eng.task_cost
     arrays = getattr(step_filter, "filter_arrays", None)
     if arrays is not None:
         eng.propose(q, floor)
         dq = arrays(q, eng.jac, eng.ec, eng.taken, targets, settings.max_step)
-        return _moved(arm, q, dq, settings.max_step)
-    pose = eng.pose()  # the pose at q, kept (propose writes its trials over it)
-    eng.propose(q, floor)
-    return _apply_filter(arm, eng.context(q, pose, arm, targets, settings), step_filter)
+        q_next = _moved(arm, q, dq, settings.max_step)
+    else:
+        pose = eng.pose()  # the pose at q, kept (propose writes its trials over it)
+        eng.propose(q, floor)
+        q_next = _apply_filter(arm, eng.context(q, pose, arm, targets, settings), step_filter)
+    return _descending(eng, q, q_next, before, step_filter)
+
+
+def _descending(eng: Engine | Reference, q: np.ndarray, q_next: np.ndarray, before: float,
+                step_filter: StepFilter) -> np.ndarray:
+    """The filter's step, halved (at most HALVINGS times, else no step) while it would increase
+    the free targets' summed squared error: backtracking along the filtered direction, the
+    acceptance test the unfiltered proposal has passed. To first order a step the dampers
+    project still descends; a long one may not, and at a pose pressed against an obstacle
+    (stretched toward a target out of reach, say) full steps then zigzag along the boundary
+    for ever, a real arm's buzz. Only for a filter that says how clear a pose is
+    (`clearance(q)`, `margin`: the constraint filter) and only while q is outside the margin,
+    where every damper bounds how fast a gap may close, so a shorter step along the same
+    direction satisfies it too; each shorter step is checked against the true clearance."""
+    eng.settle(q_next)
+    clearance = getattr(step_filter, "clearance", None)
+    if eng.task_cost <= before or clearance is None:
+        return q_next
+    margin = step_filter.margin  # type: ignore[attr-defined]
+    if clearance(q) < margin:  # a damper may require a gap to open: the step stays whole
+        return q_next
+    for _ in range(HALVINGS):
+        half = q + (q_next - q) * 0.5
+        if clearance(half) < margin:
+            break
+        q_next = half
+        eng.settle(q_next)
+        if eng.task_cost <= before:
+            return q_next
+    eng.settle(q)
+    return q.copy()
 
 
 class Engine:
@@ -360,6 +397,11 @@ class Engine:
     def worst(self) -> float:
         return float(self.st[step.S_WORST])
 
+    @property
+    def task_cost(self) -> float:
+        """The free targets' summed squared error at the settled pose."""
+        return float(self.st[step.S_COST])
+
     def pose(self) -> Pose:
         """A copy of the pose in the scratch (the next `propose` overwrites it)."""
         return Pose(self.starts.copy(), self.tips.copy(), self.angles.copy())
@@ -398,6 +440,10 @@ class Reference:
     @property
     def worst(self) -> float:
         return self._worst
+
+    @property
+    def task_cost(self) -> float:
+        return self._cost.task
 
     def pose(self) -> Pose:
         """The pose at the current q (a new one replaces it, none is written in place)."""
@@ -500,7 +546,6 @@ def iterate(arm: Arm, q0: np.ndarray, targets: Sequence[Target], settings: Solve
         floor = damping_floor(settings, eng.worst)
         if step_filter is not None:
             q_next = filtered_step(eng, q, floor, arm, targets, settings, step_filter)
-            eng.settle(q_next)
         elif eng.propose(q, floor):
             q_next = eng.q_try.copy()
         else:
