@@ -98,4 +98,18 @@ def realtime_scheduling(priority: int) -> Callable[[], None] | None:
     return restore
 
 
-__all__ = ["Clock", "SteppedClock", "WallClock", "realtime_scheduling", "tight_timer_slack"]
+def realtime_thread() -> bool:
+    """Whether the calling thread runs under SCHED_FIFO now (`realtime_scheduling`): one
+    system call, so that what depends on it follows the policy as it changes."""
+    fifo = getattr(os, "SCHED_FIFO", None)
+    if fifo is None:
+        return False
+    try:
+        policy = os.sched_getscheduler(0)
+    except OSError:
+        return False
+    return policy & ~getattr(os, "SCHED_RESET_ON_FORK", 0) == fifo
+
+
+__all__ = ["Clock", "SteppedClock", "WallClock", "realtime_scheduling", "realtime_thread",
+           "tight_timer_slack"]

@@ -214,12 +214,12 @@ def teleop_terminal(seconds: float = 3.0) -> dict[str, Any] | None:
         os.waitpid(pid, 0)
         os.close(fd)
     m = re.search(rb"teleop: (\d+) keys, (\d+) cycles at ([\d.]+) Hz, worst cycle ([\d.]+) ms, "
-                  rb"(\d+) overruns, (\d+) redraws \(([\d.]+) Hz\)", bytes(out))
+                  rb"(\d+) overruns, (\d+) bus-bound, (\d+) redraws \(([\d.]+) Hz\)", bytes(out))
     if m is None:
         return {"error": bytes(out)[-300:].decode(errors="replace")}
     return {"keys": int(m[1]), "cycles": int(m[2]), "loop_hz": float(m[3]),
-            "worst_cycle_ms": float(m[4]), "overruns": int(m[5]), "redraws": int(m[6]),
-            "redraw_hz": float(m[7])}
+            "worst_cycle_ms": float(m[4]), "overruns": int(m[5]), "bus_bound": int(m[6]),
+            "redraws": int(m[7]), "redraw_hz": float(m[8])}
 
 
 def press_random_keys(teleop: Any, presses: int, seed: int,
@@ -364,8 +364,9 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
         print(f"paced bus (sim serve --pace, {run['baud'] // 1000} kbaud, Return Delay 0, "
               f"rate_hz {run['rate_hz']:g}): {run['achieved_hz']:.0f} cycles/s, "
               f"{run['share_of_limit'] * 100:.0f}% of the bus's {run['bus_limit_hz']:.0f}; "
-              f"{run['overruns']} overruns in {run['cycles']} cycles (load average "
-              f"{run['load_avg']:.1f}; {_scheduling(run)})")
+              f"of {run['cycles']} cycles {run['overruns']} overruns (late by the host), "
+              f"{run['bus_bound']} bus-bound (load average {run['load_avg']:.1f}; "
+              f"{_scheduling(run)})")
     if stages is None:
         pass
     elif "error" in stages:
@@ -416,8 +417,8 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
                                        and server.stderr else ""))[-300:]}
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
         try:
-            cycles, elapsed, overruns, realtime = _paced_on(config, match[1], baudrate, rate_hz,
-                                                            seconds, priority=priority)
+            cycles, elapsed, overruns, bus_bound, realtime = _paced_on(
+                config, match[1], baudrate, rate_hz, seconds, priority=priority)
         except ArmctlError as exc:  # a pty server starved of CPU misses its statuses
             return {"error": str(exc)}
     finally:
@@ -432,12 +433,13 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
     achieved = cycles / elapsed
     return {"rate_hz": rate_hz, "baud": baudrate, "cycles": cycles, "achieved_hz": achieved,
             "bus_limit_hz": limit, "share_of_limit": achieved / limit, "overruns": overruns,
-            "load_avg": load, "priority": priority, "realtime": realtime}
+            "bus_bound": bus_bound, "load_avg": load, "priority": priority,
+            "realtime": realtime}
 
 
 def _paced_on(config: Any, port: str, baudrate: int, rate_hz: float, seconds: float,
               before_cycle: Callable[[Any], None] | None = None,
-              priority: int = 0) -> tuple[int, float, int, bool]:
+              priority: int = 0) -> tuple[int, float, int, int, bool]:
     """`_paced_run` of ``config`` on ``port`` at ``baudrate`` and ``rate_hz``, with the nominal
     calibration, a 1 ms latency timer (what a tuned USB adapter has) and
     ``control.realtime_priority`` ``priority``."""
@@ -460,10 +462,10 @@ def _paced_on(config: Any, port: str, baudrate: int, rate_hz: float, seconds: fl
 
 def _paced_run(config: Any, seconds: float,
                before_cycle: Callable[[Any], None] | None = None
-               ) -> tuple[int, float, int, bool]:
-    """Cycles run, wall seconds and overruns of a session on `config` sweeping a circle, and
-    whether the loop ran under SCHED_FIFO; ``before_cycle(ctl)`` is called before each measured
-    cycle."""
+               ) -> tuple[int, float, int, int, bool]:
+    """Cycles run, wall seconds, overruns (late by the host) and bus-bound cycles of a session
+    on `config` sweeping a circle, and whether the loop ran under SCHED_FIFO;
+    ``before_cycle(ctl)`` is called before each measured cycle."""
     from armctl.control.session import session
     from armctl.errors import SafetyStop
     from armctl.kinematics.targets import Target
@@ -471,7 +473,7 @@ def _paced_run(config: Any, seconds: float,
     with session(config) as ctl:
         for _ in range(200):  # settle in: the first cycles pay for page faults
             ctl.cycle()
-        before = ctl.stats().overruns
+        before = ctl.stats()
         start = time.monotonic()
         k = 0
         r = 0.17
@@ -486,7 +488,8 @@ def _paced_run(config: Any, seconds: float,
             ctl.cycle()
             k += 1
         stats = ctl.stats()
-        return k, time.monotonic() - start, stats.overruns - before, stats.realtime
+        return (k, time.monotonic() - start, stats.overruns - before.overruns,
+                stats.bus_bound - before.bus_bound, stats.realtime)
 
 
 def _traced_server(conn: Any, servos: list[tuple[int, str]], baudrate: int) -> None:
@@ -574,8 +577,8 @@ def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
             marks.append((len(writes), len(reads)))
 
         try:
-            cycles, elapsed, _, _ = _paced_on(config, path, baudrate, rate_hz, seconds, mark,
-                                              priority)
+            cycles, elapsed, _, _, _ = _paced_on(config, path, baudrate, rate_hz, seconds,
+                                                 mark, priority)
         except ArmctlError as exc:
             return {"error": str(exc)}
     finally:

@@ -113,12 +113,18 @@ def _report(verb: str, result, target: str, stats, oriented: bool = False) -> in
     print(f"{verb} {target}: tip ({tip[0]:.4f}, {tip[1]:.4f}) m, error "
           f"{result.error * 1000:.2f} mm{turn}{clear}, {result.cycles} cycles, "
           f"{result.elapsed_s:.2f} s")
+    bound = f", {stats.bus_bound} bus-bound" if stats.bus_bound else ""
     print(f"loop: {stats.rate_hz:.1f} Hz achieved, worst cycle {stats.worst_cycle_s * 1000:.2f} ms "
-          f"(host), {stats.overruns} overruns")
+          f"(host), {stats.overruns} overruns{bound}")
     if stats.cycles and stats.overruns > 0.05 * stats.cycles:
-        print(f"armctl {verb}: the loop missed its rate in {stats.overruns} of {stats.cycles} "
-              "cycles; lower control.rate_hz, or set the USB adapter's latency timer to 1 ms "
-              "(and bus.latency_timer_ms to match)", file=sys.stderr)
+        print(f"armctl {verb}: the host made {stats.overruns} of {stats.cycles} cycles late; "
+              "lower control.rate_hz, or give the loop a processor (control.realtime_priority)",
+              file=sys.stderr)
+    if stats.cycles and stats.bus_bound > 0.05 * stats.cycles:
+        print(f"armctl {verb}: the bus set the rate in {stats.bus_bound} of {stats.cycles} "
+              "cycles (their statuses came in too late for control.rate_hz); lower "
+              "control.rate_hz, raise the baud rate, or set the USB adapter's latency timer to "
+              "1 ms (and bus.latency_timer_ms to match)", file=sys.stderr)
     if result.reached:
         return 0
     print(f"armctl {verb}: not reached: {result.reason}", file=sys.stderr)

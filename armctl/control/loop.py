@@ -95,6 +95,9 @@ class Joints(Protocol):
     last_goal_ticks: np.ndarray | None
 
     @property
+    def bus_wait_s(self) -> float: ...
+
+    @property
     def lower(self) -> np.ndarray: ...
     @property
     def upper(self) -> np.ndarray: ...
@@ -199,13 +202,16 @@ class CycleTiming(NamedTuple):
     """Host time (s) of a cycle's parts, the public timing hook `armctl bench control` reads:
     the read and the write (HAL and bus), the IK step, the motion shaping (Ruckig), the
     clearance guard (the command and its stopping point). The rest of ``work_s`` is the loop's
-    own (the present pose's error and clearance, the log)."""
+    own (the present pose's error and clearance, the log). ``bus_wait_s``: of the read and the
+    write, the time blocked waiting for the bus (on the controller's clock: simulated on
+    ``sim``), which tells a bus-bound cycle from a host overrun (`armctl.control.rate`)."""
 
     read_s: float
     ik_s: float
     shape_s: float
     clearance_s: float
     write_s: float
+    bus_wait_s: float = 0.0
 
 
 class Controller:
@@ -369,6 +375,7 @@ class Controller:
         joints = self.joints
         started = time.perf_counter()
         t = self.clock.now()
+        waited = joints.bus_wait_s
         joints.request_positions()
         t_sent = time.perf_counter()
         try:
@@ -395,7 +402,8 @@ class Controller:
         done = time.perf_counter()
         timing = CycleTiming((t_sent - started) + (t_read - t_prepared), t_ik - t_sent,
                              t_shape - t_ik, t_guard - t_shape,
-                             (t_prepared - t_guard) + (t_write - t_read))
+                             (t_prepared - t_guard) + (t_write - t_read),
+                             joints.bus_wait_s - waited)
         cyc = Cycle(self.cycles, t, q, sent, tip, error, clearance, present_clearance,
                     max(abs(v) for v in self.velocity.tolist()), done - started, timing,
                     orientation_error)
@@ -405,7 +413,7 @@ class Controller:
                                         self.stop_reason if refused else "",
                                         joints.last_present_ticks, joints.last_goal_ticks))
         self.cycles += 1
-        self._pacer.wait(cyc.work_s)
+        self._pacer.wait(cyc.work_s, timing.bus_wait_s)
         return cyc
 
     def _command(self, t0: float) -> tuple[Step, float, bool, float, float]:

@@ -15,7 +15,8 @@ from armctl.clock import Clock, realtime_scheduling, tight_timer_slack
 
 
 class LoopStats(NamedTuple):
-    """How well the loop kept its rate: achieved rate over the run, worst cycle and overruns."""
+    """How well the loop kept its rate: achieved rate over the run, worst cycle, the cycles
+    the host made late (``overruns``) and those the bus did (``bus_bound``; see `Pacer`)."""
 
     cycles: int
     elapsed_s: float
@@ -24,20 +25,30 @@ class LoopStats(NamedTuple):
     median_cycle_s: float
     overruns: int
     realtime: bool = False  # the loop's thread ran under SCHED_FIFO (`control.realtime_priority`)
+    bus_bound: int = 0
 
 
 class Pacer:
     """Deadlines ``period`` apart from `start`; `wait` sleeps until the next one. A cycle that
-    ran past its deadline is an overrun: the next cycle starts at once and the deadlines restart
-    from it, so missed ticks are neither made up in a burst of back-to-back cycles nor waited
-    out (waiting for the next tick of the old grid would idle the bus for most of a period after
-    every slightly late cycle and halve the rate; ROS's ``Rate::sleep`` resets the same way)."""
+    ran past its deadline is followed at once and the deadlines restart from it, so missed ticks
+    are neither made up in a burst of back-to-back cycles nor waited out (waiting for the next
+    tick of the old grid would idle the bus for most of a period after every slightly late cycle
+    and halve the rate; ROS's ``Rate::sleep`` resets the same way).
+
+    A late cycle is one of two things to a user. *Bus-bound*: it was late by no more than the
+    time it spent blocked waiting for the bus (the statuses, a paced write), so the host's own
+    work fitted in the period and a faster host would not have made it: the rate asked for is
+    more than the bus carries (at 1 Mbaud three servos' sync write and sync read take 910 µs
+    of wire, more with the adapter's turn-arounds, so `rate_hz: 1000` cannot be kept). An
+    *overrun*: the host's own time (computing, being scheduled late, a sleep that overshot)
+    made it late; the host did not keep up."""
 
     def __init__(self, clock: Clock, period: float, *, priority: int = 0) -> None:
         self.clock = clock
         self.period = period
         self.priority = priority
         self.overruns = 0
+        self.bus_bound = 0
         self.realtime = False  # whether the loop's thread runs under SCHED_FIFO now
         self._restore: Callable[[], None] | None = None
         self._t0 = clock.now()
@@ -65,13 +76,17 @@ class Pacer:
         if restore is not None:
             restore()
 
-    def wait(self, work_s: float) -> None:
-        """Count the cycle that took ``work_s`` of host time and sleep until the next tick."""
+    def wait(self, work_s: float, bus_wait_s: float = 0.0) -> None:
+        """Count the cycle that took ``work_s`` of host time, ``bus_wait_s`` of it blocked
+        waiting for the bus (on this clock), and sleep until the next tick."""
         self._work.append(work_s)
         self._deadline += self.period
         now = self.clock.now()
         if now > self._deadline:
-            self.overruns += 1
+            if now - self._deadline <= bus_wait_s:
+                self.bus_bound += 1
+            else:
+                self.overruns += 1
             self._deadline = now
             return
         self.clock.sleep(self._deadline - now)
@@ -82,4 +97,4 @@ class Pacer:
         rate = cycles / elapsed if elapsed > 0 else 0.0
         work = np.asarray(self._work) if self._work else np.zeros(1)
         return LoopStats(cycles, elapsed, rate, float(work.max()), float(np.median(work)),
-                         self.overruns, self.realtime)
+                         self.overruns, self.realtime, self.bus_bound)

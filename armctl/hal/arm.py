@@ -160,6 +160,13 @@ class JointArm:
     def n(self) -> int:
         return len(self.ids)
 
+    @property
+    def bus_wait_s(self) -> float:
+        """Seconds the port has spent blocked waiting for the bus, on the arm's clock (wall
+        time on a serial port, simulated on ``sim``), over its life: a cycle that was late
+        only because of it was bus-bound, not late by the host (`armctl.control.rate`)."""
+        return float(getattr(self.port, "bus_wait_s", 0.0))
+
     # ---- the control cycle --------------------------------------------------------------
 
     def read_ticks(self) -> np.ndarray:

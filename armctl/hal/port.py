@@ -23,14 +23,16 @@ import os
 import re
 import select
 import stat
+import sys
 import tempfile
+import time
 from collections.abc import Sequence
 from functools import cache
 from pathlib import Path
 
 from dynamixel_sdk import PortHandler
 
-from armctl.clock import Clock
+from armctl.clock import Clock, realtime_thread
 from armctl.errors import CommError, HardwareError, InputError
 
 log = logging.getLogger(__name__)
@@ -50,11 +52,50 @@ class _Timing:
                                + 2.0 * self.latency_timer_ms + self.timeout_ms)
 
 
+# Unix98 pseudo-terminal slaves (/dev/pts/K): Linux's device majors 136-143 (devices.txt).
+_PTY_MAJORS = range(136, 144)
+# How long a real-time thread sleeps after writing to a pty (`SerialPort.writePort`).
+PTY_HANDOVER_S = 20e-6
+
+
+def _is_pty(fd: int) -> bool:
+    try:
+        st = os.fstat(fd)
+    except OSError:
+        return False
+    return sys.platform.startswith("linux") and stat.S_ISCHR(st.st_mode) \
+        and os.major(st.st_rdev) in _PTY_MAJORS
+
+
 class SerialPort(_Timing, PortHandler):
     """The SDK's serial PortHandler with configurable timing; ``closePort`` also releases the
-    port's lock when `open_locked` took one; ``readPort`` waits for bytes without a busy core."""
+    port's lock when `open_locked` took one; ``readPort`` waits for bytes without a busy core;
+    ``writePort`` on a pty lets the kernel hand the bytes over before a real-time loop goes on.
+    """
 
     lock: PortLock | None = None
+    # Seconds spent blocked waiting for bytes (monotonic clock), over the port's life: what the
+    # controller tells bus-bound cycles from the host's overruns by (`armctl.control.rate`).
+    bus_wait_s: float = 0.0
+    _pty: bool | None = None  # whether the open port is a pseudo-terminal (`armctl sim serve`)
+
+    def writePort(self, packet) -> int:  # noqa: N802 (SDK's name)
+        """The SDK's write; on a pty, from a SCHED_FIFO thread, then a 20 µs sleep.
+
+        Why: a pty hands the written bytes to the other side in a kernel worker of normal
+        priority, queued on the writer's processor, and a real-time thread that goes on
+        computing (the loop's IK while the statuses travel) keeps it from running: the
+        simulated servos heard the sync write and the sync read ~250 µs late, in runs of
+        cycles, and the loop lost 10-25 % of the bus's rate. The sleep gives the worker the
+        processor (measured here: bytes over in 65 µs median instead of 250). A USB adapter's
+        write is submitted in the call itself, so hardware never pays for it.
+        """
+        written = self.ser.write(packet)
+        if self._pty is None:
+            self._pty = self.ser is not None and _is_pty(self.ser.fileno())
+        if self._pty and realtime_thread():
+            time.sleep(PTY_HANDOVER_S)
+        return written
 
     def readPort(self, length: int) -> bytes:  # noqa: N802 (SDK's name)
         """The SDK's read (pyserial, timeout 0: whatever is there, at most ``length``), after
@@ -69,11 +110,14 @@ class SerialPort(_Timing, PortHandler):
         if length > 0 and os.name == "posix" and self.ser is not None:
             wait_ms = self.packet_timeout - self.getTimeSinceStart()
             if wait_ms > 0:
+                t0 = time.monotonic()
                 with contextlib.suppress(OSError, ValueError):  # the read below reports it
                     select.select([self.ser.fileno()], [], [], wait_ms / 1000.0)
+                self.bus_wait_s += time.monotonic() - t0
         return self.ser.read(length)
 
     def closePort(self) -> None:  # noqa: N802 (SDK's name)
+        self._pty = None
         try:
             super().closePort()
         finally:

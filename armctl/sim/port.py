@@ -72,6 +72,9 @@ class SimPortHandler(PortHandler):
         self._arrived = bytearray()
         self.baudrate = baudrate if baudrate is not None else chain.baudrate
         self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
+        # Simulated seconds the host spent waiting for the line (bytes due, or paced writes), as
+        # a serial port's blocked time (`armctl.hal.port.SerialPort.bus_wait_s`).
+        self.bus_wait_s = 0.0
 
     # --------------------------------------------------------------- PortHandler interface
     def openPort(self) -> bool:
@@ -118,7 +121,9 @@ class SimPortHandler(PortHandler):
         if self.trace is not None:
             self.trace.append(("tx", data))
         if self.pace:
-            self.clock.sleep(self._wire_time(len(data)))
+            wire = self._wire_time(len(data))
+            self.clock.sleep(wire)
+            self.bus_wait_s += wire
         replies = self.chain.handle(data, baudrate=self.baudrate)
         t = max(self.clock.now(), self._pending[-1][0] if self._pending else 0.0)
         for reply in replies:
@@ -141,10 +146,12 @@ class SimPortHandler(PortHandler):
         self._collect()
         if not self._arrived:
             deadline = (self.packet_start_time + self.packet_timeout) / 1000.0 + _EPS_S
+            before = self.clock.now()
             if self._pending and self._pending[0][0] <= deadline:
                 self.clock.advance_to(self._pending[0][0])
             else:
                 self.clock.advance_to(deadline)
+            self.bus_wait_s += max(0.0, self.clock.now() - before)
             self._collect()
         return super().isPacketTimeout()
 

@@ -64,14 +64,24 @@ def _unanswered(data: bytes) -> bool:
     return len(data) == 7 + (data[5] | (data[6] << 8)) and data[7] in _UNANSWERED
 
 
-def _sleep_until(deadline: float) -> None:
-    """Sleep until ``time.perf_counter()`` reaches ``deadline``, without spinning: a spinning
-    server takes one of the few cores the client needs to answer, wake up and compute (on Linux
-    both clocks are CLOCK_MONOTONIC and Python sleeps with clock_nanosleep, so with the tight
-    timer slack the wake-up is the scheduler's latency, not a spin's burnt core)."""
+# A paced status is slept for until this long before it is due, and the rest is waited out on
+# the processor: a sleeping thread's wake-up came 35-50 µs late (median, SCHED_FIFO, 1 µs timer
+# slack, this 2-core virtual machine), 4 % of a 1 kHz cycle a status, and the last status of a
+# sync read is the loop's critical path. At most this long a status is spent spinning.
+SPIN_S = 60e-6
+
+
+def _sleep_until(deadline: float, spin_s: float = SPIN_S) -> None:
+    """Return once ``time.perf_counter()`` has reached ``deadline`` (never before): sleep until
+    ``spin_s`` before it, then wait the rest out on the processor. The spin is kept short: a
+    spinning server takes one of the few cores the client needs to answer, wake up and compute
+    (on Linux both clocks are CLOCK_MONOTONIC and Python sleeps with clock_nanosleep, so with
+    the tight timer slack the sleep ends within the scheduler's latency)."""
     remaining = deadline - time.perf_counter()
-    if remaining > 0:
-        time.sleep(remaining)
+    if remaining > spin_s:
+        time.sleep(remaining - spin_s)
+    while time.perf_counter() < deadline:
+        pass
 
 
 class PtyServer:
