@@ -58,13 +58,15 @@ _PTY_MAJORS = range(136, 144)
 PTY_HANDOVER_S = 20e-6
 
 
-def _is_pty(fd: int) -> bool:
-    try:
-        st = os.fstat(fd)
-    except OSError:
+def _is_pty(ser: object) -> bool:
+    """Whether pyserial's ``ser`` is open on a Linux pseudo-terminal."""
+    if not sys.platform.startswith("linux"):
         return False
-    return sys.platform.startswith("linux") and stat.S_ISCHR(st.st_mode) \
-        and os.major(st.st_rdev) in _PTY_MAJORS
+    try:
+        st = os.fstat(ser.fileno())  # type: ignore[attr-defined]
+    except (OSError, AttributeError, ValueError):
+        return False
+    return stat.S_ISCHR(st.st_mode) and os.major(st.st_rdev) in _PTY_MAJORS
 
 
 class SerialPort(_Timing, PortHandler):
@@ -80,22 +82,41 @@ class SerialPort(_Timing, PortHandler):
     _pty: bool | None = None  # whether the open port is a pseudo-terminal (`armctl sim serve`)
 
     def writePort(self, packet) -> int:  # noqa: N802 (SDK's name)
-        """The SDK's write; on a pty, from a SCHED_FIFO thread, then a 20 µs sleep.
+        """The SDK's write (all of ``packet``, or an OSError), without pyserial's wait for the
+        port to be writable again after it; on a pty, from a SCHED_FIFO thread, then a 20 µs
+        sleep.
 
-        Why: a pty hands the written bytes to the other side in a kernel worker of normal
-        priority, queued on the writer's processor, and a real-time thread that goes on
-        computing (the loop's IK while the statuses travel) keeps it from running: the
-        simulated servos heard the sync write and the sync read ~250 µs late, in runs of
-        cycles, and the loop lost 10-25 % of the bus's rate. The sleep gives the worker the
-        processor (measured here: bytes over in 65 µs median instead of 250). A USB adapter's
-        write is submitted in the call itself, so hardware never pays for it.
+        Why no wait: pyserial (without a write timeout) polls the port after every write, and a
+        tty's poll with no input waiting first waits for the kernel worker that delivers input
+        (a pty's and a USB adapter's bytes come through it, at normal priority); when a busy
+        machine preempted that worker, a 1 kHz loop's write took up to 4.6 ms (5 in 5,600
+        here). The port is waited for only when it takes less than the whole packet.
+
+        Why the sleep: a pty hands the written bytes to the other side in such a worker, queued
+        on the writer's processor, and a real-time thread that goes on computing (the loop's IK
+        while the statuses travel) keeps it from running: the simulated servos heard the sync
+        write and the sync read ~250 µs late, in runs of cycles, and the loop lost 10-25 % of
+        the bus's rate. The sleep gives the worker the processor (bytes over in 65 µs median
+        instead of 250). A USB adapter's write is submitted in the call itself: hardware never
+        pays for it.
         """
-        written = self.ser.write(packet)
+        if os.name != "posix" or self.ser is None:
+            return super().writePort(packet)
+        data = memoryview(bytes(packet))
+        fd = self.ser.fileno()
+        sent = 0
+        while sent < len(data):
+            try:
+                sent += os.write(fd, data[sent:])
+            except BlockingIOError:
+                pass
+            if sent < len(data):
+                select.select([], [fd], [])
         if self._pty is None:
-            self._pty = self.ser is not None and _is_pty(self.ser.fileno())
+            self._pty = _is_pty(self.ser)
         if self._pty and realtime_thread():
             time.sleep(PTY_HANDOVER_S)
-        return written
+        return sent
 
     def readPort(self, length: int) -> bytes:  # noqa: N802 (SDK's name)
         """The SDK's read (pyserial, timeout 0: whatever is there, at most ``length``), after
@@ -115,6 +136,18 @@ class SerialPort(_Timing, PortHandler):
                     select.select([self.ser.fileno()], [], [], wait_ms / 1000.0)
                 self.bus_wait_s += time.monotonic() - t0
         return self.ser.read(length)
+
+    def clearPort(self) -> None:  # noqa: N802 (SDK's name)
+        """Discard the bytes that have come in, as the SDK's (which the packet code calls before
+        every instruction), but flush the queue only when there is something in it.
+
+        Why: the flush (tcflush) waits for the tty layer's buffer lock, which the kernel worker
+        delivering the servos' bytes holds while it runs at normal priority; when a busy
+        machine preempted that worker, a 1 kHz loop's flush of an empty queue waited up to 4 ms
+        for it (7 in 5,500 instructions here, each a late cycle). Asking how many bytes wait
+        (TIOCINQ) does not take that lock."""
+        if self.ser is not None and self.ser.in_waiting:
+            self.ser.reset_input_buffer()
 
     def closePort(self) -> None:  # noqa: N802 (SDK's name)
         self._pty = None

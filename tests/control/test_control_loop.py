@@ -52,7 +52,7 @@ def test_move_reaches_target_one_sync_read_and_write_a_cycle(config, tmp_path):
     # One GroupSyncRead instruction and one GroupSyncWrite instruction per cycle, nothing else.
     assert tx == 2 * result.cycles
     assert stats.rate_hz == pytest.approx(config.control.rate_hz, rel=1e-6)
-    assert stats.overruns == 0
+    assert (stats.overruns, stats.bus_bound) == (0, 0)
     records = [r for r in read_log(log) if "cycle" in r]
     assert len(records) == result.cycles
     last = records[-1]
@@ -313,3 +313,20 @@ def test_out_of_reach_behind_an_obstacle_ends_at_the_closest_reachable_pose(conf
     assert "stretched toward it" in result.reason
     assert result.error == pytest.approx(math.hypot(0.5, 0.5) - config.arm.reach, abs=2e-3)
     assert clearance >= config.control.margin * 0.8
+
+
+@pytest.mark.parametrize(("rate_hz", "bus_bound"), [(1000.0, 0), (2000.0, 50)])
+def test_a_rate_the_bus_cannot_carry_is_bus_bound_not_overrun(config, rate_hz, bus_bound):
+    # the in-process port paced at 1 Mbaud: a cycle's 91 bytes take 910 µs of the arm's time,
+    # so 1 kHz fits and 2 kHz ends every cycle late, each only by its wait for the bus
+    fast = replace(no_obstacles(config), control=replace(config.control, rate_hz=rate_hz),
+                   bus=replace(config.bus, baudrate=1_000_000))
+    with session(fast, "sim") as ctl:
+        ctl.joints.port.pace = True
+        ctl.start()
+        ctl.run(50)
+        stats = ctl.stats()
+        waited = ctl.last.timing.bus_wait_s
+    assert (stats.cycles, stats.bus_bound, stats.overruns) == (50, bus_bound, 0)
+    assert waited == pytest.approx(91 * 10 / 1_000_000)
+    assert stats.rate_hz == pytest.approx(min(rate_hz, 1_000_000 / 910))  # the bus's rate

@@ -163,3 +163,17 @@ def test_stop_from_another_thread_gives_the_loop_thread_its_policy_back() -> Non
     thread.join()
     assert seen == [os.SCHED_OTHER]
     assert os.sched_getscheduler(0) == mine  # the stopping thread's own policy is untouched
+
+
+def test_a_cycle_late_only_by_its_wait_for_the_bus_is_bus_bound_not_an_overrun() -> None:
+    clock = StepClock()
+    pacer = Pacer(clock, 1.0)
+    clock.work(1.1)  # 0.6 of it waiting for the statuses: the host's own 0.5 fitted
+    pacer.wait(1.1, bus_wait_s=0.6)
+    clock.work(1.3)  # late by 0.3 but waited only 0.2: the host made it late
+    pacer.wait(1.3, bus_wait_s=0.2)
+    clock.work(0.5)
+    pacer.wait(0.5, bus_wait_s=0.4)  # on time: neither
+    stats = pacer.stats()
+    assert (stats.bus_bound, stats.overruns) == (1, 1)
+    assert clock.sleeps == [0.5]  # both late cycles were followed at once

@@ -4,6 +4,7 @@ returns what the SDK's read returns, no later than the bytes arrive nor before t
 from __future__ import annotations
 
 import os
+import select
 import threading
 import time
 import tty
@@ -62,3 +63,38 @@ def test_bytes_already_there_and_empty_reads_do_not_wait(pty_port) -> None:
     assert port.readPort(-3) == b""
     assert port.readPort(5) == b"\x03"
     assert time.monotonic() - t0 < 5.0
+
+
+def test_the_time_waited_for_a_status_is_counted_for_the_loop(pty_port) -> None:
+    port, master = pty_port
+    port.setPacketTimeoutMillis(2000)
+    before = port.bus_wait_s
+    timer = threading.Timer(0.1, os.write, (master, b"\xff\xff\xfd\x00"))
+    timer.start()
+    assert port.readPort(4) == b"\xff\xff\xfd\x00"
+    timer.join()
+    # what tells a bus-bound cycle from a late host (armctl.control.rate)
+    assert port.bus_wait_s - before >= 0.09
+
+
+def test_clearing_the_port_discards_what_came_in_and_nothing_that_comes_after(pty_port) -> None:
+    port, master = pty_port
+    os.write(master, b"stale bytes")
+    time.sleep(0.05)  # let the pty deliver them
+    port.clearPort()
+    port.clearPort()  # nothing waiting: a no-op
+    os.write(master, b"\x01\x02")
+    port.setPacketTimeoutMillis(2000)
+    assert port.readPort(16) == b"\x01\x02"
+
+
+def test_a_write_sends_the_whole_packet_at_once(pty_port) -> None:
+    port, master = pty_port
+    packet = list(range(29))  # the SDK passes its packet as a list of ints
+    assert port.writePort(packet) == 29
+    got = b""
+    deadline = time.monotonic() + 2
+    while len(got) < 29 and time.monotonic() < deadline:
+        if select.select([master], [], [], 0.1)[0]:
+            got += os.read(master, 64)
+    assert got == bytes(range(29))

@@ -182,3 +182,24 @@ def test_any_bytes_get_only_well_formed_status_packets(chunks: list[bytes]) -> N
             assert len(data) == 7 + (data[5] | data[6] << 8)
             assert crc16(data[:-2]) == data[-2] | data[-1] << 8
         chain.clock.sleep(0.01)
+
+
+def test_the_paced_port_counts_the_time_the_host_waited_for_the_line() -> None:
+    """`SimPortHandler.bus_wait_s`: a paced instruction's own bytes and its statuses' arrival,
+    in simulated seconds, as a serial port's blocked time (the loop's bus-bound cycles)."""
+    from dynamixel_sdk import GroupSyncRead
+
+    from armctl.sim import SimClock
+
+    chain = SimChain.from_servos([(1, "XL430-W250"), (2, "XL430-W250")], clock=SimClock(),
+                                 baudrate=1_000_000)
+    for servo in chain.servos:
+        servo.set_value("Return Delay Time", 0)
+    port = SimPortHandler(chain, pace=True)
+    assert port.openPort()
+    group = GroupSyncRead(port, PacketHandler(2.0), 132, 4)
+    for sid in (1, 2):
+        group.addParam(sid)
+    assert group.txRxPacket() == COMM_SUCCESS
+    # a 16-byte instruction and two 15-byte statuses at 10 µs a byte
+    assert port.bus_wait_s == pytest.approx((16 + 2 * 15) * 10e-6)

@@ -115,3 +115,14 @@ def test_a_sync_write_is_acted_on_when_its_last_byte_would_have_arrived() -> Non
         server.stop()
         thread.join(timeout=2)
     assert seen and seen[0] >= due
+
+
+def test_the_wait_for_a_status_never_ends_before_its_last_byte_is_due() -> None:
+    """The paced server sleeps most of the way and waits the last 60 µs out on the processor:
+    the status still goes out no earlier than due, past deadlines at once."""
+    from armctl.sim.pty_server import _sleep_until
+
+    for ahead in (0.0, 20e-6, 100e-6, 2e-3, -1e-3):
+        due = time.perf_counter() + ahead
+        _sleep_until(due)
+        assert time.perf_counter() >= due
