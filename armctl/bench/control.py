@@ -471,6 +471,11 @@ def _paced_run(config: Any, seconds: float,
     from armctl.kinematics.targets import Target
 
     with session(config) as ctl:
+        # The planner's worker plans its warm-up for a second or so, a core's worth of load
+        # that is not the loop's steady state: the loop keeps cycling until it is done.
+        deadline = time.monotonic() + 30.0
+        while not ctl.planner_ready and time.monotonic() < deadline:
+            ctl.cycle()
         for _ in range(200):  # settle in: the first cycles pay for page faults
             ctl.cycle()
         before = ctl.stats()

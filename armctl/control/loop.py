@@ -39,6 +39,7 @@ import contextlib
 import math
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future
 from dataclasses import replace
 from typing import Any, NamedTuple, Protocol
 
@@ -219,7 +220,8 @@ class Controller:
 
     The public surface (CLI, teleop, a UI): `set_targets` / `set_tip_target` / `targets`,
     `hold` / `resume` / `holding`, `set_settings`, `enable_torque` / `disable_torque`, `cycle`
-    / `run`, `move_to` / `plan_to` / `home`, `settled`, `stats` / `last`, `log_event`, `close`.
+    / `run`, `move_to` / `plan_to` / `home`, `settled`, `stats` / `last`, `log_event`,
+    `planner_ready`, `close`.
     """
 
     def __init__(
@@ -285,6 +287,7 @@ class Controller:
         self.cycles = 0
         self._started = False
         self._warmed = False
+        self._warm_plan: Future[Result] | None = None  # the planner's warm-up, on a wall clock
 
     # --- targets and settings, changeable between any two cycles -------------------------------
 
@@ -590,7 +593,15 @@ class Controller:
             return
         problem = planner_warmup(self.arm, self.obstacles, self.settings, q)
         if problem is not None:
-            self._planner.submit(problem, self.plan_time_limit_s)
+            self._warm_plan = self._planner.submit(problem, self.plan_time_limit_s)
+
+    @property
+    def planner_ready(self) -> bool:
+        """Whether the planner's worker has finished the warm-up plan `warm_up` gave it (True
+        on simulated time and without one). Until then a process of its own keeps a core busy
+        for a second or so (starting, loading its kernels, planning), which a measurement of
+        the loop's rate should wait out (`armctl bench control`'s paced runs do)."""
+        return self._warm_plan is None or self._warm_plan.done()
 
     def close(self) -> None:
         """Stop the planner's worker (a plan still running is abandoned) and give the thread

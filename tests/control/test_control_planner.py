@@ -99,3 +99,22 @@ def test_an_ik_creeping_along_a_post_asks_the_planner_before_it_comes_to_rest():
     assert not result.reached
     assert result.reason.endswith("the planner found no collision-free path either")
     assert result.elapsed_s < 10  # arm time: the creep, the stall, no timeout
+
+
+def test_the_planner_is_ready_once_its_warm_up_plan_is_done():
+    config = default_config()
+    c = config.control
+    slow = SlowPlanner()
+    with session(config, "sim", realtime=True) as first:
+        ctl = Controller(first.joints, config.arm, config.obstacles, c.solver_settings(),
+                         MotionLimits.of(3, c.max_speed, c.max_accel, c.max_jerk), c.rate_hz,
+                         clock=first.clock, planner=slow, plan_time_limit_s=0.2)
+        ctl.enable_torque()  # warms up: the worker gets a plan behind a post (0.2 s here)
+        assert not ctl.planner_ready
+        deadline = time.monotonic() + 10
+        while not ctl.planner_ready and time.monotonic() < deadline:
+            ctl.cycle()  # what `armctl bench control` does before it measures the rate
+        assert ctl.planner_ready
+        ctl.close()
+    with session(config, "sim") as ctl:  # simulated time plans in line: nothing to wait for
+        assert ctl.planner_ready
