@@ -394,8 +394,9 @@ def _scheduling(paced: dict[str, Any]) -> str:
 def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
               baudrate: int = 1_000_000, priority: int = 0) -> dict[str, Any]:
     """The loop on `armctl sim serve --pace` (bytes take as long as on the wire, Return Delay
-    0) over its pty, at ``rate_hz``: the rate achieved and the overruns against the bus's
-    theoretical limit (one sync write and one sync read of 3 servos a cycle, 10 bits a byte).
+    0) over its pty, at ``rate_hz``: the rate achieved against the bus's theoretical limit (one
+    sync write and one sync read of 3 servos a cycle, 10 bits a byte), the cycles the host made
+    late (``overruns``) and those only the bus did (``bus_bound``; `armctl.control.rate`).
     ``{"error": ...}`` where the server cannot be started or misses its statuses."""
     import os
     import re

@@ -46,13 +46,22 @@ def sync_read(port: PortHandler) -> GroupSyncRead:
     return group
 
 
+def traced(server: PtyServer, statuses: int) -> tuple[list, list]:
+    """The server's trace of packets read and statuses written, once ``statuses`` are in it:
+    its thread notes a status just after writing it, and the client may read it first."""
+    deadline = time.monotonic() + 5.0
+    while sum(e[0] == "out" for e in server.trace) < statuses and time.monotonic() < deadline:
+        time.sleep(0.001)
+    trace = list(server.trace)
+    return [e for e in trace if e[0] == "in"], [e for e in trace if e[0] == "out"]
+
+
 def test_paced_statuses_follow_the_wire_and_are_never_early(paced) -> None:
     server, port = paced
     group = sync_read(port)
     assert group.txRxPacket() == COMM_SUCCESS
     assert [group.getData(sid, 132, 4) for sid in (1, 2, 3)] == [100, 200, 300]
-    ins = [e for e in server.trace if e[0] == "in"]
-    outs = [e for e in server.trace if e[0] == "out"]
+    ins, outs = traced(server, 3)
     assert len(ins) == 1 and len(outs) == 3
     byte_s = 10 / 57600
     start = ins[0][2]
@@ -71,8 +80,7 @@ def test_a_sync_write_and_the_sync_read_after_it_share_one_half_duplex_line(pace
         write.addParam(sid, [0, 8, 0, 0])
     assert write.txPacket() == COMM_SUCCESS
     assert sync_read(port).txRxPacket() == COMM_SUCCESS
-    ins = [e for e in server.trace if e[0] == "in"]
-    outs = [e for e in server.trace if e[0] == "out"]
+    ins, outs = traced(server, 3)
     byte_s = 10 / 57600
     # The sync write (29 bytes) starts when it is read; the sync read (17) when it is read, but
     # never before the sync write's last byte (the two may also come in one read: 46 bytes).
