@@ -15,6 +15,7 @@ from collections.abc import Callable
 from functools import lru_cache
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from armctl.kinematics.ik import step
@@ -75,7 +76,7 @@ def _solve_one(parents, lengths, lower, upper, tgt, prm, q0, path, q, ws):
     The arm comes as its four arrays, not as an `ArmArrays` tuple: numba's dispatcher types a
     tuple argument in Python (~2 µs a call), an array in C. The retry's arrays are rows of ws
     (`step.R_SEED`…), so nothing is allocated."""
-    status, worst, k = run(parents, lengths, lower, upper, tgt, prm, q0, path, 0, q, ws)
+    status, worst, k = run(parents, lengths, lower, upper, tgt, prm, q0, path, step.ROW[0], q, ws)
     if status == 0 or tgt.shape[0] != 1 or tgt[0, step.T_HAS_ORI] != 0.0:
         return status, worst, k, k + 1
     n = q0.shape[0]
@@ -107,10 +108,10 @@ def _solve_one(parents, lengths, lower, upper, tgt, prm, q0, path, q, ws):
     if path.shape[0] > 0:
         for j in range(n):
             keep[j] = path[0, j]
-    s2, w2, k2 = run(parents, lengths, lower, upper, tgt, prm, seed, path, 1, q_retry, ws)
+    s2, w2, k2 = run(parents, lengths, lower, upper, tgt, prm, seed, path, step.ROW[1], q_retry, ws)
     if w2 >= worst:
         if path.shape[0] > 0:  # the first run's path was overwritten: run it again
-            run(parents, lengths, lower, upper, tgt, prm, q0, path, 0, q, ws)
+            run(parents, lengths, lower, upper, tgt, prm, q0, path, step.ROW[0], q, ws)
         return status, worst, k, k + 1
     if path.shape[0] > 0:
         for j in range(n):
@@ -186,17 +187,18 @@ class TipPlan(NamedTuple):
 @lru_cache(maxsize=64)
 def tip_plan(arm: Arm, settings: SolverSettings) -> TipPlan | None:
     """The `TipPlan` of (arm, settings), built once per pair; None when the kernel has not the
-    method. The first one of a kind loads the kernel (from numba's cache, or compiles it) by a
-    tiny solve, so that no timed solve measures loading. The plan is read-only when the
-    parameters are (pinv, sdls: `svd_methods.method_code` specialises on that)."""
+    method. Its `solve` is `_solve_tip`'s compiled overload for exactly these argument types
+    (numba's `Dispatcher.compile`: loaded from the cache, or compiled, now, so that no timed
+    solve measures loading), called without the dispatcher's per-call type matching: a sixth
+    of a 3-link solve. The types are fixed here: parents and plan as given, q a C-contiguous
+    float64 vector, link an int, x and y floats (what `solve._lone_tip` passes). The plan is
+    read-only when the parameters are (pinv, sdls: `svd_methods.method_code` specialises on
+    that)."""
     if not supports(settings):
         return None
-    one, prm = _warm_params(settings)
-    key = ("tip", bool(prm.flags.writeable))
-    if key not in _warmed:
-        _solve_tip(one.parents, _plan(one, prm), np.zeros(1), 0, 0.5, 0.5)
-        _warmed.add(key)
-    return TipPlan(_solve_tip, arm.parents, _plan(arm, step.pack_params(arm.base, settings)))
+    plan = _plan(arm, step.pack_params(arm.base, settings))
+    sig = tuple(numba.typeof(a) for a in (arm.parents, plan, np.zeros(arm.n), 0, 0.5, 0.5))
+    return TipPlan(_solve_tip.compile(sig), arm.parents, plan)
 
 
 def _plan(arm: Arm, prm: np.ndarray) -> np.ndarray:
