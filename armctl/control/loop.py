@@ -39,6 +39,7 @@ import contextlib
 import math
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future
 from dataclasses import replace
 from typing import Any, NamedTuple, Protocol
 
@@ -93,6 +94,9 @@ class Joints(Protocol):
     clock: Clock
     last_present_ticks: np.ndarray | None
     last_goal_ticks: np.ndarray | None
+
+    @property
+    def bus_wait_s(self) -> float: ...
 
     @property
     def lower(self) -> np.ndarray: ...
@@ -199,13 +203,16 @@ class CycleTiming(NamedTuple):
     """Host time (s) of a cycle's parts, the public timing hook `armctl bench control` reads:
     the read and the write (HAL and bus), the IK step, the motion shaping (Ruckig), the
     clearance guard (the command and its stopping point). The rest of ``work_s`` is the loop's
-    own (the present pose's error and clearance, the log)."""
+    own (the present pose's error and clearance, the log). ``bus_wait_s``: of the read and the
+    write, the time blocked waiting for the bus (on the controller's clock: simulated on
+    ``sim``), which tells a bus-bound cycle from a host overrun (`armctl.control.rate`)."""
 
     read_s: float
     ik_s: float
     shape_s: float
     clearance_s: float
     write_s: float
+    bus_wait_s: float = 0.0
 
 
 class Controller:
@@ -213,7 +220,8 @@ class Controller:
 
     The public surface (CLI, teleop, a UI): `set_targets` / `set_tip_target` / `targets`,
     `hold` / `resume` / `holding`, `set_settings`, `enable_torque` / `disable_torque`, `cycle`
-    / `run`, `move_to` / `plan_to` / `home`, `settled`, `stats` / `last`, `log_event`, `close`.
+    / `run`, `move_to` / `plan_to` / `home`, `settled`, `stats` / `last`, `log_event`,
+    `planner_ready`, `close`.
     """
 
     def __init__(
@@ -279,6 +287,7 @@ class Controller:
         self.cycles = 0
         self._started = False
         self._warmed = False
+        self._warm_plan: Future[Result] | None = None  # the planner's warm-up, on a wall clock
 
     # --- targets and settings, changeable between any two cycles -------------------------------
 
@@ -369,6 +378,7 @@ class Controller:
         joints = self.joints
         started = time.perf_counter()
         t = self.clock.now()
+        waited = joints.bus_wait_s
         joints.request_positions()
         t_sent = time.perf_counter()
         try:
@@ -395,7 +405,8 @@ class Controller:
         done = time.perf_counter()
         timing = CycleTiming((t_sent - started) + (t_read - t_prepared), t_ik - t_sent,
                              t_shape - t_ik, t_guard - t_shape,
-                             (t_prepared - t_guard) + (t_write - t_read))
+                             (t_prepared - t_guard) + (t_write - t_read),
+                             joints.bus_wait_s - waited)
         cyc = Cycle(self.cycles, t, q, sent, tip, error, clearance, present_clearance,
                     max(abs(v) for v in self.velocity.tolist()), done - started, timing,
                     orientation_error)
@@ -405,7 +416,7 @@ class Controller:
                                         self.stop_reason if refused else "",
                                         joints.last_present_ticks, joints.last_goal_ticks))
         self.cycles += 1
-        self._pacer.wait(cyc.work_s)
+        self._pacer.wait(cyc.work_s, timing.bus_wait_s)
         return cyc
 
     def _command(self, t0: float) -> tuple[Step, float, bool, float, float]:
@@ -582,7 +593,15 @@ class Controller:
             return
         problem = planner_warmup(self.arm, self.obstacles, self.settings, q)
         if problem is not None:
-            self._planner.submit(problem, self.plan_time_limit_s)
+            self._warm_plan = self._planner.submit(problem, self.plan_time_limit_s)
+
+    @property
+    def planner_ready(self) -> bool:
+        """Whether the planner's worker has finished the warm-up plan `warm_up` gave it (True
+        on simulated time and without one). Until then a process of its own keeps a core busy
+        for a second or so (starting, loading its kernels, planning), which a measurement of
+        the loop's rate should wait out (`armctl bench control`'s paced runs do)."""
+        return self._warm_plan is None or self._warm_plan.done()
 
     def close(self) -> None:
         """Stop the planner's worker (a plan still running is abandoned) and give the thread
