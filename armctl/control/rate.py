@@ -6,6 +6,7 @@ the rate was kept (`LoopStats`), on the wall clock or the simulated one alike.
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -51,6 +52,7 @@ class Pacer:
         self.bus_bound = 0
         self.realtime = False  # whether the loop's thread runs under SCHED_FIFO now
         self._restore: Callable[[], None] | None = None
+        self._froze = False  # `start` froze the objects that existed (gc.freeze)
         self._t0 = clock.now()
         self._deadline = self._t0
         self._work: list[float] = []
@@ -66,6 +68,12 @@ class Pacer:
             if self._restore is None:
                 self._restore = realtime_scheduling(self.priority)
                 self.realtime = self._restore is not None
+            # What exists now (the modules, the compiled kernels' objects, the warmed-up
+            # caches) is not the loop's garbage: frozen, the collector's full passes skip it.
+            # Without this, a full pass in the loop traversed all of it: 37 ms, 37 cycles
+            # missed at 1 kHz.
+            gc.freeze()
+            self._froze = True
         self._t0 = self.clock.now()
         self._deadline = self._t0
 
@@ -75,6 +83,9 @@ class Pacer:
         self.realtime = False
         if restore is not None:
             restore()
+        if self._froze:
+            self._froze = False
+            gc.unfreeze()  # the caller's objects are collectable again
 
     def wait(self, work_s: float, bus_wait_s: float = 0.0) -> None:
         """Count the cycle that took ``work_s`` of host time, ``bus_wait_s`` of it blocked

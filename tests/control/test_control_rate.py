@@ -177,3 +177,32 @@ def test_a_cycle_late_only_by_its_wait_for_the_bus_is_bus_bound_not_an_overrun()
     stats = pacer.stats()
     assert (stats.bus_bound, stats.overruns) == (1, 1)
     assert clock.sleeps == [0.5]  # both late cycles were followed at once
+
+
+def test_a_wall_clock_loop_freezes_what_exists_for_the_collector_and_thaws_it_after() -> None:
+    # a full collection inside the loop traversed every object of the warmed-up process
+    # (numba's, the modules'): 37 ms, 37 cycles lost at 1 kHz; frozen, it skips them
+    import gc
+
+    before = gc.get_freeze_count()
+    pacer = Pacer(WallClock(), 0.01)
+    pacer.start()
+    try:
+        assert gc.get_freeze_count() > before + 1000
+        garbage = [[]]
+        garbage[0].append(garbage)  # a cycle made in the loop is still collected
+        del garbage
+        assert gc.collect() >= 1
+    finally:
+        pacer.stop()
+    assert gc.get_freeze_count() == 0
+
+
+def test_a_simulated_loop_leaves_the_collector_alone() -> None:
+    import gc
+
+    before = gc.get_freeze_count()
+    pacer = Pacer(StepClock(), 1.0)
+    pacer.start()
+    assert gc.get_freeze_count() == before
+    pacer.stop()
