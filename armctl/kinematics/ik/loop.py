@@ -13,7 +13,8 @@ Every iteration (Buss 2004, sec. 5; Buss & Kim 2005, sec. 4):
    step, until it descends; after an accepted step dls sets the next λ from how well the
    linear model predicted the decrease (Levenberg–Marquardt, `next_damping`);
 4. a `step_filter` (obstacle avoidance) may replace that step; whatever it returns is scaled
-   uniformly to `max_step` again and the result is clipped to the joint limits.
+   uniformly to `max_step` again and the result is clipped to the joint limits; the
+   constraint filter's step is then halved while it would increase the error (`_descending`).
 Because no accepted step increases the error, the arm comes to rest instead of oscillating: at a
 target it is `reached`; at rest short of it (stretched toward a target out of reach, or held by a
 limit) it is `unreachable` with the distance left; out of iterations it is `stalled`.

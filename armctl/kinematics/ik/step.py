@@ -233,8 +233,9 @@ def _jacobian(parents, tgt, starts, tips, jac):
 
 @njit(inline="always")
 def _clamp(tgt, e, ec, max_error, max_angle):
-    """Buss & Kim 2005, eq. (22) ClampMag per target: position error to D_max, angle to γ.
-    Returns whether a position error was cut (the trust radius may then grow)."""
+    """Buss & Kim 2005, eq. (22) ClampMag per target: position error to `max_error` (the
+    trust radius, D_max at the start), angle to γ. Returns whether a position error was cut
+    (the radius may then grow)."""
     r = 0
     cut = False
     for k in range(tgt.shape[0]):
