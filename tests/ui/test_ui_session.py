@@ -27,3 +27,12 @@ def test_a_start_up_longer_than_the_watchdog_still_leaves_a_working_arm(monkeypa
         chain = live.sim_chain
         assert not any(chain.servo(i).watchdog_tripped for i in config.ids)
         assert np.max(np.abs(live.c.last.present)) > 0.1  # the servos follow the goals
+
+
+def test_the_page_gets_overruns_and_bus_bound_cycles_apart() -> None:
+    with live_session(default_config()) as live:
+        for _ in range(5):
+            live.tick()
+        state = live.snapshot(with_stats=True)
+    assert {"overruns", "bus_bound", "cycles", "rate_hz"} <= set(state)
+    assert state["cycles"] >= 5 and state["overruns"] >= 0 and state["bus_bound"] >= 0
