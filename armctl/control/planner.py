@@ -101,5 +101,12 @@ class PlannerWorker:
         # otherwise join a process still planning at exit.
         for process in list(getattr(self._pool, "_processes", {}).values()):
             process.terminate()
+        manager = getattr(self._pool, "_executor_manager_thread", None)
         self._pool.shutdown(wait=False, cancel_futures=True)
         self._pool = None
+        if manager is not None:
+            # Its last act closes a pipe that the interpreter's exit hook for process pools
+            # (concurrent.futures.process._python_exit) writes to unless it is closed: a
+            # manager still winding down as the process exits made that write fail with EBADF,
+            # and Python printed the traceback after `armctl move`'s "stopped by SIGHUP".
+            manager.join(timeout=0.5)
