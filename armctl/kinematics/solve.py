@@ -18,7 +18,6 @@ wall-clock cap) can cut a search short, and the result then says so (`cut_short`
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Sequence
 from dataclasses import replace
 from functools import lru_cache
@@ -99,7 +98,7 @@ def solve(problem: Problem, path: bool = False, time_limit: float | None = None)
     else:
         result = _without_obstacles(problem, path)
     result = _judged(problem, result)
-    return result._replace(time_ms=(time.perf_counter() - t0) * 1e3, cut_short=budget.cut_short,
+    return result._replace(time_ms=(perf_counter() - t0) * 1e3, cut_short=budget.cut_short,
                            name=problem.name)
 
 
@@ -130,7 +129,7 @@ def _lone_tip(problem: Problem, t0: float) -> Result | None:
     q = np.array(problem.start, dtype=float)  # the start in, the answer out
     x, y = t.position
     code, worst, k = fn(parents, plan, q, t.link, x, y)
-    if code == 1 and worst > distance_bound(arm, t) + settings.tolerance:
+    if code == 1 and worst > restart_floor(arm, problem.targets, settings.tolerance):
         return None  # at rest short of what geometry forces: the restarts (`_restarted`)
     return _new_result(Result, (STATUS_NAMES[code], q, worst, k, None,
                                 (perf_counter() - t0) * 1e3, None, problem.name, None, False, ""))
