@@ -203,9 +203,11 @@ class CycleTiming(NamedTuple):
     """Host time (s) of a cycle's parts, the public timing hook `armctl bench control` reads:
     the read and the write (HAL and bus), the IK step, the motion shaping (Ruckig), the
     clearance guard (the command and its stopping point). The rest of ``work_s`` is the loop's
-    own (the present pose's error and clearance, the log). ``bus_wait_s``: of the read and the
-    write, the time blocked waiting for the bus (on the controller's clock: simulated on
-    ``sim``), which tells a bus-bound cycle from a host overrun (`armctl.control.rate`)."""
+    own (the present pose's error and clearance, the log). ``bus_wait_s``: the cycle's time on
+    the bus, on the controller's clock (simulated on ``sim``): the time blocked waiting for it,
+    and, when the statuses were still arriving after the command was ready, the read's whole
+    round trip (the work done meanwhile hid behind the wire). It tells a bus-bound cycle from
+    a host overrun (`armctl.control.rate`)."""
 
     read_s: float
     ik_s: float
@@ -381,6 +383,7 @@ class Controller:
         waited = joints.bus_wait_s
         joints.request_positions()
         t_sent = time.perf_counter()
+        sent_at = self.clock.now()
         try:
             step, clearance, refused, t_ik, t_shape = self._command(t_sent)
             t_guard = time.perf_counter()
@@ -391,7 +394,10 @@ class Controller:
                 joints.collect_positions()
             raise
         t_prepared = time.perf_counter()
+        before_collect = joints.bus_wait_s
         q = np.asarray(joints.collect_positions(), dtype=float)
+        collected_at = self.clock.now()
+        collect_wait = joints.bus_wait_s - before_collect
         check_in_range(q, self.lower, self.upper, self.arm.names)
         t_read = time.perf_counter()
         joints.send_goals()
@@ -403,10 +409,15 @@ class Controller:
         error, orientation_error, tip = tip_errors(self.arm, q, self.targets)
         present_clearance = self._clearance(q) if self._clearance is not None else math.inf
         done = time.perf_counter()
+        bus_wait = joints.bus_wait_s - waited
+        if collect_wait > 0:
+            # The statuses were still on the wire when the command was ready: the request's
+            # whole round trip was the bus's, and the host's work inside it was hidden behind
+            # the wire (however long it took), so it did not make the cycle late.
+            bus_wait += (collected_at - sent_at) - collect_wait
         timing = CycleTiming((t_sent - started) + (t_read - t_prepared), t_ik - t_sent,
                              t_shape - t_ik, t_guard - t_shape,
-                             (t_prepared - t_guard) + (t_write - t_read),
-                             joints.bus_wait_s - waited)
+                             (t_prepared - t_guard) + (t_write - t_read), bus_wait)
         cyc = Cycle(self.cycles, t, q, sent, tip, error, clearance, present_clearance,
                     max(abs(v) for v in self.velocity.tolist()), done - started, timing,
                     orientation_error)

@@ -36,11 +36,13 @@ class Pacer:
     tick of the old grid would idle the bus for most of a period after every slightly late cycle
     and halve the rate; ROS's ``Rate::sleep`` resets the same way).
 
-    A late cycle is one of two things to a user. *Bus-bound*: it was late by no more than the
-    time it spent blocked waiting for the bus (the statuses, a paced write), so the host's own
-    work fitted in the period and a faster host would not have made it: the rate asked for is
-    more than the bus carries (at 1 Mbaud three servos' sync write and sync read take 910 µs
-    of wire, more with the adapter's turn-arounds, so `rate_hz: 1000` cannot be kept). An
+    A late cycle is one of two things to a user. *Bus-bound*: it was late by no more than its
+    time on the bus (``bus_wait_s``: the waits for the statuses and for a paced write, and the
+    sync read's round trip when work hid behind it; `armctl.control.loop.CycleTiming`), so the
+    host's own work fitted in the period and a faster host would not have made it: the rate
+    asked for is more than the bus carries (at 1 Mbaud three servos' sync write and sync read
+    take 910 µs of wire, more with the adapter's turn-arounds, so `rate_hz: 1000` cannot be
+    kept). An
     *overrun*: the host's own time (computing, being scheduled late, a sleep that overshot)
     made it late; the host did not keep up."""
 
@@ -88,8 +90,8 @@ class Pacer:
             gc.unfreeze()  # the caller's objects are collectable again
 
     def wait(self, work_s: float, bus_wait_s: float = 0.0) -> None:
-        """Count the cycle that took ``work_s`` of host time, ``bus_wait_s`` of it blocked
-        waiting for the bus (on this clock), and sleep until the next tick."""
+        """Count the cycle that took ``work_s``, ``bus_wait_s`` of it on the bus (on this
+        clock), and sleep until the next tick."""
         self._work.append(work_s)
         self._deadline += self.period
         now = self.clock.now()

@@ -330,3 +330,40 @@ def test_a_rate_the_bus_cannot_carry_is_bus_bound_not_overrun(config, rate_hz, b
     assert (stats.cycles, stats.bus_bound, stats.overruns) == (50, bus_bound, 0)
     assert waited == pytest.approx(91 * 10 / 1_000_000)
     assert stats.rate_hz == pytest.approx(min(rate_hz, 1_000_000 / 910))  # the bus's rate
+
+
+@pytest.mark.parametrize(("compute_s", "bus_s", "overruns"), [(300e-6, 910e-6, 0),
+                                                            (600e-6, 460e-6, 50)])
+def test_work_hidden_behind_the_statuses_is_the_bus_s_time_not_the_host_s(config, compute_s,
+                                                                          bus_s, overruns):
+    # 1 Mbaud, paced: the sync read's instruction takes 170 µs, its statuses 450 µs, the sync
+    # write 290 µs. An IK of 300 µs runs while the statuses travel: the cycle lasts as long as
+    # with none, all of it the bus's, and 2 kHz (500 µs) is bus-bound. One of 600 µs outlasts
+    # them: the statuses wait for the host, 150 µs of the cycle are the host's, and an IK
+    # that slow makes every cycle an overrun.
+    from armctl.control.loop import Controller, make_solver
+    from armctl.hal.arm import connect
+
+    arm_config = replace(no_obstacles(config), bus=replace(config.bus, baudrate=1_000_000))
+    joints = connect(arm_config, "sim", quiet=True)
+    joints.port.pace = True
+    solve = make_solver(arm_config.arm, (), arm_config.control.solver_settings())
+
+    def slow_solve(q, targets):
+        joints.clock.sleep(compute_s)
+        return solve(q, targets)
+
+    ctl = Controller(joints, arm_config.arm, (), arm_config.control.solver_settings(),
+                     rate_hz=2000.0, solver=slow_solve, watchdog_s=None)
+    try:
+        ctl.enable_torque()
+        ctl.set_tip_target(0.05, 0.2)
+        ctl.run(50)
+        stats = ctl.stats()
+        timing = ctl.last.timing
+    finally:
+        ctl.close()
+        joints.close(on_exit="torque_off")
+    assert timing.bus_wait_s == pytest.approx(bus_s)
+    assert (stats.cycles, stats.overruns, stats.bus_bound) == (50, overruns, 50 - overruns)
+    assert stats.rate_hz == pytest.approx(1 / (910e-6 + max(0.0, compute_s - 450e-6)))
