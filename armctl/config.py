@@ -35,7 +35,8 @@ BAUDRATES = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000)
 # what one sync read + one sync write a cycle allows at 4 Mbaud (about 4,400 cycles/s, issue 4).
 RATE_HZ_RANGE = (5.0, 4000.0)
 _TOP_KEYS = ("name", "arm", "obstacles", "servos", "bus", "control", "calibration")
-_BUS_KEYS = ("port", "baudrate", "protocol", "latency_timer_ms", "timeout_ms", "retries")
+_BUS_KEYS = ("port", "baudrate", "protocol", "latency_timer_ms", "timeout_ms", "retries",
+             "fast_sync_read")
 _CONTROL_KEYS = ("rate_hz", "max_speed", "max_accel", "max_jerk", "method", "avoidance", "margin",
                  "damping", "tolerance", "on_exit", "home", "log", "realtime_priority")
 
@@ -58,6 +59,9 @@ class BusConfig:
     ``echo 1 > /sys/bus/usb-serial/devices/ttyUSB0/latency_timer``). ``timeout_ms``: the slack
     added to each status timeout (the SDK's fixed 2 ms). ``retries``: extra attempts after a lost
     or corrupt status before the bus gives up with a CommError naming the servo.
+    ``fast_sync_read``: read the cycle's positions with FAST SYNC READ (one status packet for
+    all servos: 32 bytes for three instead of 45) when every servo answers it at connect
+    (Protocol 2.0; X-series firmware 45 and later); false keeps the plain SYNC READ.
     """
 
     port: str = SIM_PORT
@@ -66,6 +70,7 @@ class BusConfig:
     latency_timer_ms: float = 16.0
     timeout_ms: float = 2.0
     retries: int = 3
+    fast_sync_read: bool = True
 
     @property
     def is_sim(self) -> bool:
@@ -281,7 +286,10 @@ def _bus(raw: Any, where: str) -> BusConfig:
                      f"{where}.latency_timer_ms", nonneg=True)
     timeout = number(raw.get("timeout_ms", d.timeout_ms), f"{where}.timeout_ms", positive=True)
     retries = _integer(raw.get("retries", d.retries), f"{where}.retries", 0, 20)
-    return BusConfig(port, baud, float(protocol), latency, timeout, retries)
+    fast = raw.get("fast_sync_read", d.fast_sync_read)
+    if not isinstance(fast, bool):
+        raise fail(f"{where}.fast_sync_read", f"expected true or false, got {fast!r}")
+    return BusConfig(port, baud, float(protocol), latency, timeout, retries, fast)
 
 
 def _choice(value: Any, choices: tuple[str, ...], where: str) -> str:

@@ -31,6 +31,7 @@ bus:
   latency_timer_ms: 16       # the USB adapter's latency timer; 1 after tuning it (see README)
   timeout_ms: 2.0            # slack added to every status timeout
   retries: 3                 # extra tries after a lost status before giving up
+  fast_sync_read: true       # one status packet for all servos where they answer it (FW 45+)
 
 control:
   rate_hz: 100               # control loop rate

@@ -8,6 +8,9 @@ Protocol 2.0 (XL430, 4-byte registers; header 4, ID 1, length 2, instruction 1, 
     sync write   14 + 5 N   (address 2, data length 2, then ID + 4 data bytes per servo)
     sync read    14 + N     (address 2, data length 2, then one ID per servo)
     statuses     15 N       (header .. error 9, 4 data bytes, CRC 2, one per servo)
+    or, with FAST SYNC READ (`bus.fast_sync_read`, the default where the servos answer it):
+    one status   8 + 8 N    (header .. instruction 8, then error, ID, 4 data bytes, CRC 2 per
+                             servo, the last CRC the packet's own)
 
 Protocol 1.0 (AX-12A, MX-28; 2-byte registers; header 2, ID 1, length 1, instruction 1,
 checksum 1; no SYNC READ):
@@ -16,8 +19,9 @@ checksum 1; no SYNC READ):
     AX: READ     8 N        (one per servo: address 1, length 1) and N statuses of 8
     MX: BULK READ 7 + 3 N   (0x00, then length, ID, address per servo) and N statuses of 8
 
-3 servos: XL430 29 + 17 + 45 = 91 bytes in 1 status round trip; AX-12A 17 + 24 + 24 = 65 bytes
-in 3 round trips (one READ each); MX-28 17 + 16 + 24 = 57 bytes in 1. Wire time is 10 bit
+3 servos: XL430 29 + 17 + 45 = 91 bytes in 1 status round trip (29 + 17 + 32 = 78 fast);
+AX-12A 17 + 24 + 24 = 65 bytes in 3 round trips (one READ each); MX-28 17 + 16 + 24 = 57 bytes
+in 1. Wire time is 10 bit
 times a byte (8N1); each round trip also waits for the USB adapter (its latency timer) and the
 servo's Return Delay Time, which the wire time leaves out: on an FTDI adapter at 1 ms that is
 up to 1 ms a round trip, so the AX's per-servo reads cost ~N ms a cycle where one sync or bulk
@@ -43,13 +47,14 @@ BITS_PER_BYTE = 10
 ARMS = (("XL430-W250", 2.0), ("AX-12A", 1.0), ("MX-28", 1.0))
 
 
-def protocol_minimum_bytes(n: int, model: str = "XL430-W250") -> int:
-    """Bytes of one cycle's goal write and position read for ``n`` servos of ``model``."""
+def protocol_minimum_bytes(n: int, model: str = "XL430-W250", *, fast: bool = True) -> int:
+    """Bytes of one cycle's goal write and position read for ``n`` servos of ``model`` (a
+    Protocol 2.0 read as FAST SYNC READ unless ``fast`` is off)."""
     if model.startswith("AX"):
         return (8 + 3 * n) + 16 * n
     if model.startswith("MX"):
         return (8 + 3 * n) + (7 + 3 * n) + 8 * n
-    return (14 + 5 * n) + (14 + n) + 15 * n
+    return (14 + 5 * n) + (14 + n) + ((8 + 8 * n) if fast else 15 * n)
 
 
 def round_trips(n: int, model: str) -> int:
@@ -138,7 +143,7 @@ def run(n: int, cycles: int, raw_sdk: bool = False, model: str = "XL430-W250",
             handler=type(arm.bus.ph).__name__,
             cycles=cycles,
             bytes_per_cycle=per_cycle,
-            protocol_minimum=protocol_minimum_bytes(n, model),
+            protocol_minimum=protocol_minimum_bytes(n, model, fast=arm.fast_read),
             packets_per_cycle=packets,
             round_trips=round_trips(n, model),
             host_us_per_cycle=host_us,
@@ -195,7 +200,7 @@ def cmd_bench_bus(args: argparse.Namespace) -> int:
             print(json.dumps(asdict(r)))
         return 0
     print("one control cycle = 1 GroupSyncWrite (Goal Position) + the Present Position read: "
-          "1 GroupSyncRead (2.0), 1 BULK READ (MX, 1.0), 1 READ per servo (AX, 1.0); "
+          "1 fast GroupSyncRead (2.0), 1 BULK READ (MX, 1.0), 1 READ per servo (AX, 1.0); "
           f"{args.cycles} cycles on the simulated port")
     print(f"{'servos':>6} {'model':<10} {'P':>3} {'handler':<23} {'bytes':>6} {'minimum':>7} "
           f"{'pkts':>5} {'trips':>5} {'wire@1M':>8} {'max/s@1M':>8} {'wire@4M':>8} "

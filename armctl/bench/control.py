@@ -297,6 +297,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--paced-priority", type=int, default=PACED_PRIORITY, metavar="N",
                    help="control.realtime_priority of that run (SCHED_FIFO where allowed; "
                    f"default {PACED_PRIORITY}, 0: the normal scheduling)")
+    p.add_argument("--paced-read", choices=("fast", "plain"), default="fast",
+                   help="how those runs read the positions: FAST SYNC READ (default; one "
+                   "status for all servos) or the plain SYNC READ (a status each)")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.set_defaults(func=cmd_bench_control)
 
@@ -315,10 +318,12 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
     rates = teleop_rates(args.seconds)
     terminal = teleop_terminal(args.seconds)
     keys = random_keys(args.presses)
-    runs = [paced_bus(args.seconds, r, priority=args.paced_priority) for r in paced_rates]
+    fast = args.paced_read == "fast"
+    runs = [paced_bus(args.seconds, r, priority=args.paced_priority, fast=fast)
+            for r in paced_rates]
     paced = runs[0] if runs else None
-    stages = (paced_stages(args.seconds, paced_rates[0], priority=args.paced_priority)
-              if paced_rates else None)
+    stages = (paced_stages(args.seconds, paced_rates[0], priority=args.paced_priority,
+                           fast=fast) if paced_rates else None)
     if args.json:
         print(json.dumps({"cycle": cost, "teleop": rates, "teleop_terminal": terminal,
                           "random_keys": keys, "paced_bus": paced, "paced_bus_runs": runs,
@@ -362,8 +367,11 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
             print(f"paced bus: not measured ({run['error'].strip()})")
             continue
         print(f"paced bus (sim serve --pace, {run['baud'] // 1000} kbaud, Return Delay 0, "
-              f"rate_hz {run['rate_hz']:g}): {run['achieved_hz']:.0f} cycles/s, "
-              f"{run['share_of_limit'] * 100:.0f}% of the bus's {run['bus_limit_hz']:.0f}; "
+              f"rate_hz {run['rate_hz']:g}, {run['read']}, {run['bytes_per_cycle']} bytes a "
+              f"cycle): {run['achieved_hz']:.0f} cycles/s, "
+              f"{run['share_of_limit'] * 100:.0f}% of the bus's {run['bus_limit_hz']:.0f} "
+              f"(sync write + sync read, 91 bytes; {run['wire_limit_hz']:.0f} for "
+              f"{run['bytes_per_cycle']}); "
               f"of {run['cycles']} cycles {run['overruns']} overruns (late by the host), "
               f"{run['bus_bound']} bus-bound (load average {run['load_avg']:.1f}; "
               f"{_scheduling(run)})")
@@ -392,12 +400,15 @@ def _scheduling(paced: dict[str, Any]) -> str:
 
 
 def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
-              baudrate: int = 1_000_000, priority: int = 0) -> dict[str, Any]:
+              baudrate: int = 1_000_000, priority: int = 0, fast: bool = True
+              ) -> dict[str, Any]:
     """The loop on `armctl sim serve --pace` (bytes take as long as on the wire, Return Delay
     0) over its pty, at ``rate_hz``: the rate achieved against the bus's theoretical limit (one
-    sync write and one sync read of 3 servos a cycle, 10 bits a byte), the cycles the host made
-    late (``overruns``) and those only the bus did (``bus_bound``; `armctl.control.rate`).
-    ``{"error": ...}`` where the server cannot be started or misses its statuses."""
+    sync write and one plain sync read of 3 servos a cycle, 91 bytes at 10 bits a byte; with
+    ``fast`` the loop reads with FAST SYNC READ, 78 bytes, whose own limit is also given), the
+    cycles the host made late (``overruns``) and those only the bus did (``bus_bound``;
+    `armctl.control.rate`). ``{"error": ...}`` where the server cannot be started or misses
+    its statuses."""
     import os
     import re
     import subprocess
@@ -418,8 +429,8 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
                                        and server.stderr else ""))[-300:]}
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
         try:
-            cycles, elapsed, overruns, bus_bound, realtime = _paced_on(
-                config, match[1], baudrate, rate_hz, seconds, priority=priority)
+            cycles, elapsed, overruns, bus_bound, realtime, fast_read = _paced_on(
+                config, match[1], baudrate, rate_hz, seconds, priority=priority, fast=fast)
         except ArmctlError as exc:  # a pty server starved of CPU misses its statuses
             return {"error": str(exc)}
     finally:
@@ -429,21 +440,26 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
         except subprocess.TimeoutExpired:
             server.kill()
             server.communicate()
-    bytes_per_cycle = 91  # sync write (3 x 4 bytes) + sync read instruction + 3 statuses
-    limit = baudrate / (BITS_PER_BYTE * bytes_per_cycle)
+    from armctl.bench.bus import protocol_minimum_bytes
+
+    # sync write (3 x 4 bytes) + sync read instruction + 3 statuses: the goal's reference
+    limit = baudrate / (BITS_PER_BYTE * protocol_minimum_bytes(3, fast=False))
+    used = protocol_minimum_bytes(3, fast=fast_read)
     achieved = cycles / elapsed
     return {"rate_hz": rate_hz, "baud": baudrate, "cycles": cycles, "achieved_hz": achieved,
-            "bus_limit_hz": limit, "share_of_limit": achieved / limit, "overruns": overruns,
+            "bus_limit_hz": limit, "share_of_limit": achieved / limit,
+            "read": "fast sync read" if fast_read else "sync read", "bytes_per_cycle": used,
+            "wire_limit_hz": baudrate / (BITS_PER_BYTE * used), "overruns": overruns,
             "bus_bound": bus_bound, "load_avg": load, "priority": priority,
             "realtime": realtime}
 
 
 def _paced_on(config: Any, port: str, baudrate: int, rate_hz: float, seconds: float,
               before_cycle: Callable[[Any], None] | None = None,
-              priority: int = 0) -> tuple[int, float, int, int, bool]:
+              priority: int = 0, fast: bool = True) -> tuple[int, float, int, int, bool, bool]:
     """`_paced_run` of ``config`` on ``port`` at ``baudrate`` and ``rate_hz``, with the nominal
-    calibration, a 1 ms latency timer (what a tuned USB adapter has) and
-    ``control.realtime_priority`` ``priority``."""
+    calibration, a 1 ms latency timer (what a tuned USB adapter has),
+    ``control.realtime_priority`` ``priority`` and ``bus.fast_sync_read`` ``fast``."""
     import tempfile
     from pathlib import Path
 
@@ -455,7 +471,7 @@ def _paced_on(config: Any, port: str, baudrate: int, rate_hz: float, seconds: fl
         save_calibration(nominal_for(config), calib)
         paced = replace(config, calibration=calib,
                         bus=replace(config.bus, port=port, baudrate=baudrate,
-                                    latency_timer_ms=1.0, timeout_ms=20.0),
+                                    latency_timer_ms=1.0, timeout_ms=20.0, fast_sync_read=fast),
                         control=replace(config.control, rate_hz=rate_hz,
                                         realtime_priority=priority))
         return _paced_run(paced, seconds, before_cycle)
@@ -463,10 +479,10 @@ def _paced_on(config: Any, port: str, baudrate: int, rate_hz: float, seconds: fl
 
 def _paced_run(config: Any, seconds: float,
                before_cycle: Callable[[Any], None] | None = None
-               ) -> tuple[int, float, int, int, bool]:
+               ) -> tuple[int, float, int, int, bool, bool]:
     """Cycles run, wall seconds, overruns (late by the host) and bus-bound cycles of a session
-    on `config` sweeping a circle, and whether the loop ran under SCHED_FIFO;
-    ``before_cycle(ctl)`` is called before each measured cycle."""
+    on `config` sweeping a circle, whether the loop ran under SCHED_FIFO and whether it read
+    with FAST SYNC READ; ``before_cycle(ctl)`` is called before each measured cycle."""
     from armctl.control.session import session
     from armctl.errors import SafetyStop
     from armctl.kinematics.targets import Target
@@ -495,7 +511,8 @@ def _paced_run(config: Any, seconds: float,
             k += 1
         stats = ctl.stats()
         return (k, time.monotonic() - start, stats.overruns - before.overruns,
-                stats.bus_bound - before.bus_bound, stats.realtime)
+                stats.bus_bound - before.bus_bound, stats.realtime,
+                bool(getattr(ctl.joints, "fast_read", False)))
 
 
 def _traced_server(conn: Any, servos: list[tuple[int, str]], baudrate: int) -> None:
@@ -528,13 +545,14 @@ STAGES = ("server_hears", "line_busy", "wire", "server_late", "client_wakes", "h
 
 
 def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
-                 baudrate: int = 1_000_000, priority: int = 0) -> dict[str, Any]:
+                 baudrate: int = 1_000_000, priority: int = 0, fast: bool = True
+                 ) -> dict[str, Any]:
     """Where one cycle's time goes on the paced pty server (median µs per cycle), from the
     server's timing hook and the client's port writes and reads on one monotonic clock:
 
     - ``server_hears``: the sync read instruction written -> the server has read it;
     - ``line_busy``: the server's wire still carrying the previous sync write (bus time);
-    - ``wire``: instruction and the three statuses at 10 bits a byte (bus time);
+    - ``wire``: instruction and the statuses at 10 bits a byte (bus time);
     - ``server_late``: the last status due -> written (the server's wake-up);
     - ``client_wakes``: the last status written -> the client has read it;
     - ``host``: that read -> the sync write written (the last status decoded, the alerts and
@@ -583,8 +601,8 @@ def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
             marks.append((len(writes), len(reads)))
 
         try:
-            cycles, elapsed, _, _, _ = _paced_on(config, path, baudrate, rate_hz, seconds,
-                                                 mark, priority)
+            cycles, elapsed, *_ = _paced_on(config, path, baudrate, rate_hz, seconds, mark,
+                                            priority, fast)
         except ArmctlError as exc:
             return {"error": str(exc)}
     finally:

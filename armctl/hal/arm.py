@@ -117,6 +117,7 @@ class JointArm:
     overrides them (and the few methods whose registers Protocol 1.0 lacks)."""
 
     bus_class: type[Bus] = Bus
+    fast_reads: bool = True  # the protocol has FAST SYNC READ (Protocol 2.0)
     synced_items: tuple[str, ...] = ("Present Position", "Goal Position", "Torque Enable",
                                      "Bus Watchdog")
 
@@ -140,6 +141,26 @@ class JointArm:
         self.last_goal_ticks: np.ndarray | None = None  # what the last goal write sent
         self.last_present_ticks: np.ndarray | None = None  # what the last position read got
         self._prepared: list[int] = []  # the goal ticks of the last `prepare_goals`
+
+    @property
+    def fast_read(self) -> bool:
+        """Whether the cycle reads the positions with FAST SYNC READ (`use_fast_read`)."""
+        return bool(getattr(self._present, "fast", False))
+
+    def use_fast_read(self) -> bool:
+        """Read the cycle's positions with FAST SYNC READ from now on if every servo answers
+        one; returns whether they did (else the plain SYNC READ stays).
+
+        Why: the cycle's statuses are most of its wire time, and a fast read's one status
+        carries every servo's part without a header of its own: at 1 Mbaud three servos'
+        statuses take 320 µs instead of 450, 13 % of a 1 kHz cycle's 91 bytes."""
+        if not self.fast_reads:
+            return False
+        reader = self.bus.sync_reader(self._shared("Present Position"), self.ids, fast=True)
+        if not reader.fast_answers(self.clock.sleep):
+            return False
+        self._present = reader
+        return True
 
     # ---- registers shared by all servos -------------------------------------------------
 
@@ -517,6 +538,8 @@ def _connect(config: ArmSetup, lock: PortLock, calibration: Calibration | None, 
         found = {sid: arm.bus.ping(sid).model_number for sid in config.ids}
         where = str(config.calibration) if config.calibration is not None else config.where
         check_against(calibration, [s.link for s in config.servos], found, where)
+        if getattr(bus, "fast_sync_read", True):
+            arm.use_fast_read()
     except BaseException:
         arm.close(on_exit="hold")
         raise

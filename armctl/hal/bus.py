@@ -180,6 +180,39 @@ class _SyncRead(GroupSyncRead):
         self.last_result = True
         return COMM_SUCCESS
 
+    def fastSyncReadRxPacket(self) -> int:  # noqa: N802 (SDK's name)
+        """The one status of a FAST SYNC READ, read through the SDK's packet code, keeping each
+        servo's error byte (the SDK's parser drops them) and, unlike it, undoing byte stuffing
+        and refusing a packet that does not hold exactly the servos asked, in their order.
+
+        e-manual Protocol 2.0 "Fast Sync Read": one status from ID 0xFE; after its instruction
+        byte each servo's part is [error, ID, data, CRC], the last CRC the packet's own."""
+        self.last_result = False
+        self.errors = {}
+        self.failed_id = None
+        ids = list(self.data_dict)
+        if not ids:
+            return COMM_NOT_AVAILABLE
+        ph = self.ph
+        packet, result = ph.rxPacket(self.port, True)
+        if result != COMM_SUCCESS:
+            return result
+        packet = ph.removeStuffing(packet)
+        size = self.data_length
+        stride = size + 4
+        if packet[4] != BROADCAST_ID or len(packet) != 8 + stride * len(ids):
+            return COMM_RX_CORRUPT
+        for k, dxl_id in enumerate(ids):
+            at = 8 + k * stride
+            if packet[at + 1] != dxl_id:
+                return COMM_RX_CORRUPT
+        for k, dxl_id in enumerate(ids):
+            at = 8 + k * stride
+            self.errors[dxl_id] = packet[at]
+            self.data_dict[dxl_id] = packet[at + 2: at + 2 + size]
+        self.last_result = True
+        return COMM_SUCCESS
+
 
 class Bus:
     """One Protocol 2.0 bus on an open PortHandler.
@@ -343,24 +376,49 @@ class Bus:
 
     # ---- groups -------------------------------------------------------------------------
 
-    def sync_reader(self, item: ControlItem, ids: Sequence[int]) -> SyncReader:
-        return SyncReader(self, item, ids)
+    def sync_reader(self, item: ControlItem, ids: Sequence[int], *,
+                    fast: bool = False) -> SyncReader:
+        return SyncReader(self, item, ids, fast=fast)
 
     def sync_writer(self, item: ControlItem, ids: Sequence[int]) -> SyncWriter:
         return SyncWriter(self, item, ids)
 
 
 class SyncReader:
-    """One GroupSyncRead of one register range from a fixed set of servos."""
+    """One GroupSyncRead of one register range from a fixed set of servos; with ``fast``, a
+    FAST SYNC READ (`fast_answers` tells whether the servos speak it)."""
 
-    def __init__(self, bus: Bus, item: ControlItem, ids: Sequence[int]) -> None:
+    def __init__(self, bus: Bus, item: ControlItem, ids: Sequence[int], *,
+                 fast: bool = False) -> None:
         self.bus = bus
         self.item = item
         self.ids = tuple(ids)
+        self.fast = fast
         self.group = _SyncRead(bus.port, bus.ph, item.address, item.size)
         for dxl_id in self.ids:
             self.group.addParam(dxl_id)
+        self._tx = self.group.fastSyncReadTxPacket if fast else self.group.txPacket
+        self._rx = self.group.fastSyncReadRxPacket if fast else self.group.rxPacket
         self._sent: int | None = None  # the result of a `send` whose statuses are not read yet
+
+    def fast_answers(self, clock_sleep: Callable[[float], None]) -> bool:
+        """Whether one FAST SYNC READ gets every servo's part back, nothing retried. A servo
+        whose firmware predates it answers with an instruction error, or not at all, so after
+        a failure the statuses that may still come are waited out (``clock_sleep``, on the
+        arm's clock) and discarded before anything else uses the bus."""
+        group = self.group
+        port = self.bus.port
+        result = exchange(port, group.fastSyncReadTxPacket)
+        if result == COMM_SUCCESS:
+            try:
+                result = group.fastSyncReadRxPacket()
+            except _PORT_ERRORS as exc:
+                raise lost_port(port, exc) from None
+        if result == COMM_SUCCESS:
+            return True
+        clock_sleep(port.packet_timeout / 1000.0)
+        port.clearPort()
+        return False
 
     def send(self) -> None:
         """The sync read instruction alone; `receive` (or `raw`) reads the statuses.
@@ -369,7 +427,7 @@ class SyncReader:
         servos), and the host's work for the cycle's goal needs none of them (the IK steps from
         the command), so the controller computes it while they travel. Nothing else may use the
         bus in between: the next exchange would read these statuses as its own."""
-        self._sent = exchange(self.bus.port, self.group.txPacket)
+        self._sent = exchange(self.bus.port, self._tx)
 
     def _collect(self, what: str, check: bool) -> _SyncRead:
         """The statuses of the last `send`; alerts raise unless ``check`` is off.
@@ -378,21 +436,21 @@ class SyncReader:
         are kept; it and the ones after it (the SDK's reader consumed their statuses while it
         waited for the lost one) are read again one by one, each with its own ``retries``. So
         retries count per servo per cycle, and the servo named by the error is the one that
-        really stopped answering, not whichever status happened to be lost first."""
+        really stopped answering, not whichever status happened to be lost first. A fast read's
+        one status holds every servo's part: when it is lost or corrupt, all are read again."""
         group = self.group
         result, self._sent = self._sent, None
         if result is None:  # `raw`/`read`/`receive` without a `send`: the whole exchange
-            result = exchange(self.bus.port, group.txPacket)
-        if result == COMM_SUCCESS:
+            result = exchange(self.bus.port, self._tx)
+        went_out = result == COMM_SUCCESS
+        if went_out:
             try:
-                result = group.rxPacket()
+                result = self._rx()
             except _PORT_ERRORS as exc:
                 raise lost_port(self.bus.port, exc) from None
-        else:
-            group.failed_id = None  # nothing went out: no status is due
         if result != COMM_SUCCESS:
-            failed = group.failed_id
-            if failed is None:  # nothing was read at all (the packet did not go out)
+            failed = group.failed_id if not self.fast else self.ids[0]
+            if not went_out or failed is None:  # nothing went out: no status is due
                 raise self.bus._comm_error(self.ids[0], what, result, 1)
             for dxl_id in self.ids[self.ids.index(failed):]:
                 data, error = self.read_one(dxl_id, what)

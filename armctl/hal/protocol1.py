@@ -360,6 +360,7 @@ class Protocol1Arm(JointArm):
     module docstring for what stands in for it)."""
 
     bus_class = Protocol1Bus
+    fast_reads = False
     synced_items = ("Present Position", "Goal Position", "Torque Enable")
 
     def eeprom_wanted(self, j: JointCalibration) -> list[tuple[str, int]]:

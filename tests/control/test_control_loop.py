@@ -317,10 +317,11 @@ def test_out_of_reach_behind_an_obstacle_ends_at_the_closest_reachable_pose(conf
 
 @pytest.mark.parametrize(("rate_hz", "bus_bound"), [(1000.0, 0), (2000.0, 50)])
 def test_a_rate_the_bus_cannot_carry_is_bus_bound_not_overrun(config, rate_hz, bus_bound):
-    # the in-process port paced at 1 Mbaud: a cycle's 91 bytes take 910 µs of the arm's time,
-    # so 1 kHz fits and 2 kHz ends every cycle late, each only by its wait for the bus
+    # the in-process port paced at 1 Mbaud, the plain sync read: a cycle's 91 bytes take 910 µs
+    # of the arm's time, so 1 kHz fits and 2 kHz ends every cycle late, each only by its wait
+    # for the bus
     fast = replace(no_obstacles(config), control=replace(config.control, rate_hz=rate_hz),
-                   bus=replace(config.bus, baudrate=1_000_000))
+                   bus=replace(config.bus, baudrate=1_000_000, fast_sync_read=False))
     with session(fast, "sim") as ctl:
         ctl.joints.port.pace = True
         ctl.start()
@@ -336,15 +337,16 @@ def test_a_rate_the_bus_cannot_carry_is_bus_bound_not_overrun(config, rate_hz, b
                                                             (600e-6, 460e-6, 50)])
 def test_work_hidden_behind_the_statuses_is_the_bus_s_time_not_the_host_s(config, compute_s,
                                                                           bus_s, overruns):
-    # 1 Mbaud, paced: the sync read's instruction takes 170 µs, its statuses 450 µs, the sync
-    # write 290 µs. An IK of 300 µs runs while the statuses travel: the cycle lasts as long as
-    # with none, all of it the bus's, and 2 kHz (500 µs) is bus-bound. One of 600 µs outlasts
-    # them: the statuses wait for the host, 150 µs of the cycle are the host's, and an IK
-    # that slow makes every cycle an overrun.
+    # 1 Mbaud, paced, the plain sync read: its instruction takes 170 µs, its statuses 450 µs,
+    # the sync write 290 µs. An IK of 300 µs runs while the statuses travel: the cycle lasts as
+    # long as with none, all of it the bus's, and 2 kHz (500 µs) is bus-bound. One of 600 µs
+    # outlasts them: the statuses wait for the host, 150 µs of the cycle are the host's, and
+    # an IK that slow makes every cycle an overrun.
     from armctl.control.loop import Controller, make_solver
     from armctl.hal.arm import connect
 
-    arm_config = replace(no_obstacles(config), bus=replace(config.bus, baudrate=1_000_000))
+    arm_config = replace(no_obstacles(config), bus=replace(config.bus, baudrate=1_000_000,
+                                                           fast_sync_read=False))
     joints = connect(arm_config, "sim", quiet=True)
     joints.port.pace = True
     solve = make_solver(arm_config.arm, (), arm_config.control.solver_settings())

@@ -12,7 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from dynamixel_sdk import INST_SYNC_READ, INST_SYNC_WRITE
+from dynamixel_sdk import INST_FAST_SYNC_READ, INST_SYNC_WRITE
 
 from armctl.config import default_config
 from armctl.control.limits import MotionLimits
@@ -110,7 +110,7 @@ def test_the_command_is_computed_between_the_sync_read_and_its_statuses(arm_and_
         ctl.cycle()
         # the instruction out, the IK while the statuses travel, the statuses in, the goals out
         first_rx = rec.events.index("rx")
-        assert rec.events[0] == f"tx {INST_SYNC_READ:#04x}"
+        assert rec.events[0] == f"tx {INST_FAST_SYNC_READ:#04x}"  # the sim's servos speak it
         assert rec.events[1:first_rx] == ["ik"]
         assert set(rec.events[first_rx:-1]) == {"rx"}
         assert rec.events[-1] == f"tx {INST_SYNC_WRITE:#04x}"

@@ -17,6 +17,8 @@ from armctl.hal.arm import JointArm, connect
 from armctl.hal.calibration import Calibration, JointCalibration, save_calibration
 from armctl.sim.faults import HW_OVERHEATING, HW_OVERLOAD, Faults
 
+from .conftest import ARM
+
 
 def servo(arm: JointArm, sid: int):
     return arm.port.chain.servo(sid)
@@ -60,18 +62,58 @@ def test_enable_refuses_torque_when_a_joint_is_outside_its_range(arm: JointArm) 
     assert not any(servo(arm, i).torque_enabled for i in arm.ids)
 
 
-def test_one_sync_write_and_one_sync_read_per_cycle_91_bytes(arm: JointArm) -> None:
-    arm.enable()
-    counters = arm.port.counters
-    counters.reset()
-    cycles = 50
-    for k in range(cycles):
-        arm.read_positions()
-        arm.write_goals(np.full(3, 0.01 * k))
+@pytest.mark.parametrize(("fast", "statuses", "per_cycle"), [(True, 1, 78), (False, 3, 91)])
+def test_one_sync_write_and_one_sync_read_per_cycle(config_factory, fast, statuses,
+                                                    per_cycle) -> None:
+    # FAST SYNC READ by default (one status for the three servos), the plain one when the
+    # config turns it off (a status per servo)
+    config = config_factory(bus={**ARM["bus"], "fast_sync_read": fast})
+    arm = connect(config, quiet=True)
+    try:
+        assert arm.fast_read is fast
+        arm.enable()
+        counters = arm.port.counters
+        counters.reset()
+        cycles = 50
+        for k in range(cycles):
+            arm.read_positions()
+            arm.write_goals(np.full(3, 0.01 * k))
+            arm.clock.sleep(0.01)
+        assert counters.tx_packets == 2 * cycles
+        assert counters.rx_packets == statuses * cycles  # for the sync read only
+        assert (counters.tx_bytes + counters.rx_bytes) / cycles == per_cycle
+    finally:
+        arm.close(on_exit="torque_off")
+
+
+@pytest.mark.parametrize("answer", ["instruction error", "silence"])
+def test_servos_without_fast_sync_read_keep_the_plain_one(config_factory, answer) -> None:
+    # firmware older than FAST SYNC READ answers it with an instruction error from each servo,
+    # or not at all: the probe says no, waits out the statuses, and the reads stay plain and
+    # right (no stray status read as the next exchange's)
+    config = config_factory(bus={**ARM["bus"], "fast_sync_read": False})
+    arm = connect(config, quiet=True)
+    try:
+        clean = arm.read_positions()
+        chain = arm.port.chain
+        handle = chain.handle
+
+        def old_firmware(data: bytes, baudrate: int | None = None):
+            if data[7] != 0x8A:  # FAST SYNC READ
+                return handle(data, baudrate)
+            if answer == "silence":
+                return []
+            return [chain.reply(s, 2) for s in chain.servos]  # 2: instruction error
+
+        chain.handle = old_firmware
+        assert not arm.use_fast_read()
+        assert not arm.fast_read
         arm.clock.sleep(0.01)
-    assert counters.tx_packets == 2 * cycles
-    assert counters.rx_packets == 3 * cycles  # one status per servo, for the sync read only
-    assert (counters.tx_bytes + counters.rx_bytes) / cycles == 91
+        assert arm.port.getBytesAvailable() == 0  # no status of the probe comes in later
+        for _ in range(3):
+            np.testing.assert_array_equal(arm.read_positions(), clean)
+    finally:
+        arm.close(on_exit="torque_off")
 
 
 def test_goals_are_followed(arm: JointArm) -> None:
@@ -183,9 +225,43 @@ def test_long_move_completes_under_five_percent_dropped_status(arm: JointArm) ->
     assert arm.port.chain.stats.dropped_status > 10
 
 
-def test_a_lost_status_is_read_again_from_that_servo_alone(arm: JointArm) -> None:
+def test_a_lost_status_is_read_again_from_that_servo_alone(config_factory) -> None:
     """One status lost in a sync read: the servos before it are kept, it and the ones after it
     are read one by one; the reading is the same as without the loss."""
+    arm = connect(config_factory(bus={**ARM["bus"], "fast_sync_read": False}), quiet=True)
+    try:
+        _lost_status_of_servo_2(arm)
+    finally:
+        arm.close(on_exit="torque_off")
+
+
+def test_a_lost_fast_status_is_read_again_servo_by_servo(arm: JointArm) -> None:
+    """The fast read's one status lost: each servo is read on its own, the reading the same."""
+    assert arm.fast_read
+    arm.enable()
+    clean = arm.read_positions()
+    chain = arm.port.chain
+    handle = chain.handle
+    lost: list[int] = []
+
+    def drop_the_first(data: bytes, baudrate: int | None = None):
+        replies = handle(data, baudrate)
+        if not lost:
+            lost.append(len(replies))
+            return []
+        return replies
+
+    chain.handle = drop_the_first
+    try:
+        before = arm.bus.retried
+        np.testing.assert_array_equal(arm.read_positions(), clean)
+    finally:
+        chain.handle = handle
+    assert lost == [1]  # one status held all three
+    assert arm.bus.retried - before == 3
+
+
+def _lost_status_of_servo_2(arm: JointArm) -> None:
     arm.enable()
     clean = arm.read_positions()
     chain = arm.port.chain

@@ -83,12 +83,13 @@ def test_adapter_latency_is_read_from_sysfs(tmp_path: Path) -> None:
 
 
 def test_bench_counts_the_protocol_minimum_per_cycle() -> None:
-    assert protocol_minimum_bytes(3) == 91
+    assert protocol_minimum_bytes(3, fast=False) == 91  # 2 instructions + 3 statuses
+    assert protocol_minimum_bytes(3) == 78
     result = run(3, cycles=20)
-    assert result.bytes_per_cycle == result.protocol_minimum == 91
-    assert result.packets_per_cycle == 5  # 2 instructions + 3 statuses
-    assert round(result.max_cycles_per_s["1M"]) == 1099
-    assert round(result.max_cycles_per_s["4M"]) == 4396
+    assert result.bytes_per_cycle == result.protocol_minimum == 78
+    assert result.packets_per_cycle == 3  # 2 instructions + the fast read's one status
+    assert round(result.max_cycles_per_s["1M"]) == 1282
+    assert round(result.max_cycles_per_s["4M"]) == 5128
 
 
 def test_a_closed_port_is_a_comm_error_for_reads_and_writes() -> None:
