@@ -98,6 +98,42 @@ def realtime_scheduling(priority: int) -> Callable[[], None] | None:
     return restore
 
 
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"  # the PM QoS device (Documentation/power/pm_qos_interface)
+
+
+def awake_cores(device: str = CPU_DMA_LATENCY) -> Callable[[], None] | None:
+    """Ask that no processor enter a sleep state it takes time to wake from, until the returned
+    function is called (or the process ends); None where that is not allowed (no access to
+    the PM QoS device, not Linux).
+
+    Why: an idle core is put in a sleep state (C-states on hardware; on a virtual machine such
+    as this one, halted, so the host must reschedule it), and waking from it delays whatever
+    woke it: measured here, the loop heard a status ~95 µs after it was written and each cycle
+    lost ~100 µs to such wake-ups, ~10 % of a 1 kHz cycle, more after longer idles. Writing 0
+    to ``/dev/cpu_dma_latency`` and holding it open is the kernel's interface for a real-time
+    task to keep the cores in their poll state (cyclictest does the same); the kernel drops
+    the request when the descriptor is closed, also when the process is killed."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        fd = os.open(device, os.O_WRONLY | os.O_CLOEXEC)
+    except OSError:
+        return None
+    try:
+        os.write(fd, (0).to_bytes(4, sys.byteorder))
+    except OSError:
+        os.close(fd)
+        return None
+
+    def release() -> None:
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+
+    return release
+
+
 def realtime_thread() -> bool:
     """Whether the calling thread runs under SCHED_FIFO now (`realtime_scheduling`): one
     system call, so that what depends on it follows the policy as it changes."""
@@ -111,5 +147,5 @@ def realtime_thread() -> bool:
     return policy & ~getattr(os, "SCHED_RESET_ON_FORK", 0) == fifo
 
 
-__all__ = ["Clock", "SteppedClock", "WallClock", "realtime_scheduling", "realtime_thread",
-           "tight_timer_slack"]
+__all__ = ["Clock", "SteppedClock", "WallClock", "awake_cores", "realtime_scheduling",
+           "realtime_thread", "tight_timer_slack"]

@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from armctl.clock import Clock, realtime_scheduling, tight_timer_slack
+from armctl.clock import Clock, awake_cores, realtime_scheduling, tight_timer_slack
 
 
 class LoopStats(NamedTuple):
@@ -27,6 +27,7 @@ class LoopStats(NamedTuple):
     overruns: int
     realtime: bool = False  # the loop's thread ran under SCHED_FIFO (`control.realtime_priority`)
     bus_bound: int = 0
+    awake: bool = False  # the cores were kept out of their sleep states (`awake_cores`)
 
 
 class Pacer:
@@ -54,6 +55,7 @@ class Pacer:
         self.bus_bound = 0
         self.realtime = False  # whether the loop's thread runs under SCHED_FIFO now
         self._restore: Callable[[], None] | None = None
+        self._wake: Callable[[], None] | None = None  # releases `awake_cores`' request
         self._froze = False  # `start` froze the objects that existed (gc.freeze)
         self._t0 = clock.now()
         self._deadline = self._t0
@@ -64,12 +66,15 @@ class Pacer:
         also made to end within 1 µs of the deadline (`tight_timer_slack`), not up to 50 µs
         late: at 1 kHz the default slack alone is 5 % of a period; and with a ``priority``
         (``control.realtime_priority``) the thread runs under SCHED_FIFO where the system
-        allows it (`realtime_scheduling`), until `stop`."""
+        allows it (`realtime_scheduling`) and the cores are kept out of their sleep states
+        (`awake_cores`), until `stop`."""
         if not self.clock.simulated:
             tight_timer_slack()
             if self._restore is None:
                 self._restore = realtime_scheduling(self.priority)
                 self.realtime = self._restore is not None
+            if self.priority and self._wake is None:
+                self._wake = awake_cores()
             # What exists now (the modules, the compiled kernels' objects, the warmed-up
             # caches) is not the loop's garbage: frozen, the collector's full passes skip it.
             # Without this, a full pass in the loop traversed all of it: 37 ms, 37 cycles
@@ -85,6 +90,9 @@ class Pacer:
         self.realtime = False
         if restore is not None:
             restore()
+        wake, self._wake = self._wake, None
+        if wake is not None:
+            wake()
         if self._froze:
             self._froze = False
             gc.unfreeze()  # the caller's objects are collectable again
@@ -110,4 +118,4 @@ class Pacer:
         rate = cycles / elapsed if elapsed > 0 else 0.0
         work = np.asarray(self._work) if self._work else np.zeros(1)
         return LoopStats(cycles, elapsed, rate, float(work.max()), float(np.median(work)),
-                         self.overruns, self.realtime, self.bus_bound)
+                         self.overruns, self.realtime, self.bus_bound, self._wake is not None)

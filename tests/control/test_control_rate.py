@@ -206,3 +206,46 @@ def test_a_simulated_loop_leaves_the_collector_alone() -> None:
     pacer.start()
     assert gc.get_freeze_count() == before
     pacer.stop()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PM QoS is Linux's")
+def test_awake_cores_writes_a_zero_latency_request_and_holds_it_until_released(tmp_path) -> None:
+    # the PM QoS interface: a 32-bit 0 written to /dev/cpu_dma_latency lasts while it is open
+    import os
+
+    from armctl.clock import awake_cores
+
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    release = awake_cores(str(device))
+    assert release is not None
+    assert device.read_bytes() == b"\0\0\0\0"
+    held = [fd for fd in os.listdir("/proc/self/fd")
+            if os.path.realpath(f"/proc/self/fd/{fd}") == str(device)]
+    assert len(held) == 1
+    release()
+    assert not os.path.exists(f"/proc/self/fd/{held[0]}") or \
+        os.path.realpath(f"/proc/self/fd/{held[0]}") != str(device)
+    assert awake_cores(str(tmp_path / "missing")) is None  # not allowed: skipped, no error
+
+
+@pytest.mark.parametrize(("clock", "priority", "asked"), [
+    (WallClock(), 10, True), (WallClock(), 0, False), (StepClock(), 10, False)])
+def test_a_realtime_loop_keeps_the_cores_awake_while_it_runs(monkeypatch, clock, priority,
+                                                             asked) -> None:
+    import armctl.control.rate as rate
+
+    requests: list[str] = []
+
+    def awake() -> object:
+        requests.append("held")
+        return lambda: requests.append("released")
+
+    monkeypatch.setattr(rate, "awake_cores", awake)
+    monkeypatch.setattr(rate, "realtime_scheduling", lambda priority: None)
+    pacer = Pacer(clock, 0.01, priority=priority)
+    pacer.start()
+    assert pacer.stats().awake is asked
+    pacer.stop()
+    assert requests == (["held", "released"] if asked else [])
+    assert not pacer.stats().awake
