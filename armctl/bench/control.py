@@ -27,7 +27,7 @@ import random
 import time
 from collections.abc import Callable
 from dataclasses import replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -214,12 +214,13 @@ def teleop_terminal(seconds: float = 3.0) -> dict[str, Any] | None:
         os.waitpid(pid, 0)
         os.close(fd)
     m = re.search(rb"teleop: (\d+) keys, (\d+) cycles at ([\d.]+) Hz, worst cycle ([\d.]+) ms, "
-                  rb"(\d+) overruns, (\d+) bus-bound, (\d+) redraws \(([\d.]+) Hz\)", bytes(out))
+                  rb"(\d+) overruns, (\d+) bus-bound, (\d+) stalled, (\d+) redraws \(([\d.]+) Hz\)",
+                  bytes(out))
     if m is None:
         return {"error": bytes(out)[-300:].decode(errors="replace")}
     return {"keys": int(m[1]), "cycles": int(m[2]), "loop_hz": float(m[3]),
             "worst_cycle_ms": float(m[4]), "overruns": int(m[5]), "bus_bound": int(m[6]),
-            "redraws": int(m[7]), "redraw_hz": float(m[8])}
+            "stalled": int(m[7]), "redraws": int(m[8]), "redraw_hz": float(m[9])}
 
 
 def press_random_keys(teleop: Any, presses: int, seed: int,
@@ -373,7 +374,8 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
               f"(sync write + sync read, 91 bytes; {run['wire_limit_hz']:.0f} for "
               f"{run['bytes_per_cycle']}); "
               f"of {run['cycles']} cycles {run['overruns']} overruns (late by the host), "
-              f"{run['bus_bound']} bus-bound (load average {run['load_avg']:.1f}; "
+              f"{run['bus_bound']} bus-bound, {run['stalled']} stalled (the loop kept off the "
+              f"processor) (load average {run['load_avg']:.1f}; "
               f"{_scheduling(run)})")
     if stages is None:
         pass
@@ -393,7 +395,8 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
 
 def _scheduling(paced: dict[str, Any]) -> str:
     if paced["realtime"]:
-        return f"loop under SCHED_FIFO {paced['priority']}"
+        awake = ", cores kept awake" if paced.get("awake") else ""
+        return f"loop under SCHED_FIFO {paced['priority']}{awake}"
     if paced["priority"]:
         return "SCHED_FIFO not allowed here: the normal scheduling"
     return "the normal scheduling"
@@ -429,8 +432,8 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
                                        and server.stderr else ""))[-300:]}
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
         try:
-            cycles, elapsed, overruns, bus_bound, realtime, fast_read = _paced_on(
-                config, match[1], baudrate, rate_hz, seconds, priority=priority, fast=fast)
+            run = _paced_on(config, match[1], baudrate, rate_hz, seconds, priority=priority,
+                            fast=fast)
         except ArmctlError as exc:  # a pty server starved of CPU misses its statuses
             return {"error": str(exc)}
     finally:
@@ -444,19 +447,19 @@ def paced_bus(seconds: float = 3.0, rate_hz: float = 1000.0,
 
     # sync write (3 x 4 bytes) + sync read instruction + 3 statuses: the goal's reference
     limit = baudrate / (BITS_PER_BYTE * protocol_minimum_bytes(3, fast=False))
-    used = protocol_minimum_bytes(3, fast=fast_read)
-    achieved = cycles / elapsed
-    return {"rate_hz": rate_hz, "baud": baudrate, "cycles": cycles, "achieved_hz": achieved,
+    used = protocol_minimum_bytes(3, fast=run.fast_read)
+    achieved = run.cycles / run.elapsed_s
+    return {"rate_hz": rate_hz, "baud": baudrate, "cycles": run.cycles, "achieved_hz": achieved,
             "bus_limit_hz": limit, "share_of_limit": achieved / limit,
-            "read": "fast sync read" if fast_read else "sync read", "bytes_per_cycle": used,
-            "wire_limit_hz": baudrate / (BITS_PER_BYTE * used), "overruns": overruns,
-            "bus_bound": bus_bound, "load_avg": load, "priority": priority,
-            "realtime": realtime}
+            "read": "fast sync read" if run.fast_read else "sync read", "bytes_per_cycle": used,
+            "wire_limit_hz": baudrate / (BITS_PER_BYTE * used), "overruns": run.overruns,
+            "bus_bound": run.bus_bound, "stalled": run.stalled, "load_avg": load,
+            "priority": priority, "realtime": run.realtime, "awake": run.awake}
 
 
 def _paced_on(config: Any, port: str, baudrate: int, rate_hz: float, seconds: float,
               before_cycle: Callable[[Any], None] | None = None,
-              priority: int = 0, fast: bool = True) -> tuple[int, float, int, int, bool, bool]:
+              priority: int = 0, fast: bool = True) -> PacedRun:
     """`_paced_run` of ``config`` on ``port`` at ``baudrate`` and ``rate_hz``, with the nominal
     calibration, a 1 ms latency timer (what a tuned USB adapter has),
     ``control.realtime_priority`` ``priority`` and ``bus.fast_sync_read`` ``fast``."""
@@ -477,12 +480,23 @@ def _paced_on(config: Any, port: str, baudrate: int, rate_hz: float, seconds: fl
         return _paced_run(paced, seconds, before_cycle)
 
 
+class PacedRun(NamedTuple):
+    """What a measured stretch of the loop on the paced bus did (`armctl.control.rate`)."""
+
+    cycles: int
+    elapsed_s: float
+    overruns: int  # late by the host's own work
+    bus_bound: int
+    stalled: int  # late while the loop's thread was kept off the processor
+    realtime: bool  # the loop ran under SCHED_FIFO
+    awake: bool  # the cores were kept out of their sleep states
+    fast_read: bool  # the positions were read with FAST SYNC READ
+
+
 def _paced_run(config: Any, seconds: float,
-               before_cycle: Callable[[Any], None] | None = None
-               ) -> tuple[int, float, int, int, bool, bool]:
-    """Cycles run, wall seconds, overruns (late by the host) and bus-bound cycles of a session
-    on `config` sweeping a circle, whether the loop ran under SCHED_FIFO and whether it read
-    with FAST SYNC READ; ``before_cycle(ctl)`` is called before each measured cycle."""
+               before_cycle: Callable[[Any], None] | None = None) -> PacedRun:
+    """A session on `config` sweeping a circle, measured after its warm-up;
+    ``before_cycle(ctl)`` is called before each measured cycle."""
     from armctl.control.session import session
     from armctl.errors import SafetyStop
     from armctl.kinematics.targets import Target
@@ -510,9 +524,10 @@ def _paced_run(config: Any, seconds: float,
             ctl.cycle()
             k += 1
         stats = ctl.stats()
-        return (k, time.monotonic() - start, stats.overruns - before.overruns,
-                stats.bus_bound - before.bus_bound, stats.realtime,
-                bool(getattr(ctl.joints, "fast_read", False)))
+        return PacedRun(k, time.monotonic() - start, stats.overruns - before.overruns,
+                        stats.bus_bound - before.bus_bound, stats.stalled - before.stalled,
+                        stats.realtime, stats.awake,
+                        bool(getattr(ctl.joints, "fast_read", False)))
 
 
 def _traced_server(conn: Any, servos: list[tuple[int, str]], baudrate: int) -> None:
@@ -601,8 +616,7 @@ def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
             marks.append((len(writes), len(reads)))
 
         try:
-            cycles, elapsed, *_ = _paced_on(config, path, baudrate, rate_hz, seconds, mark,
-                                            priority, fast)
+            run = _paced_on(config, path, baudrate, rate_hz, seconds, mark, priority, fast)
         except ArmctlError as exc:
             return {"error": str(exc)}
     finally:
@@ -615,7 +629,8 @@ def paced_stages(seconds: float = 2.0, rate_hz: float = 1000.0,
     out = _stages(writes, reads, marks, trace)
     if "error" not in out:  # the rate over every cycle, the ones left out (retries) included
         # (the last cycle has no next one to end it, so it is never matched)
-        out.update(achieved_hz=cycles / elapsed, left_out=cycles - 1 - out["cycles"])
+        out.update(achieved_hz=run.cycles / run.elapsed_s,
+                   left_out=run.cycles - 1 - out["cycles"])
     return out
 
 

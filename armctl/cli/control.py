@@ -114,12 +114,18 @@ def _report(verb: str, result, target: str, stats, oriented: bool = False) -> in
           f"{result.error * 1000:.2f} mm{turn}{clear}, {result.cycles} cycles, "
           f"{result.elapsed_s:.2f} s")
     bound = f", {stats.bus_bound} bus-bound" if stats.bus_bound else ""
+    stalled = f", {stats.stalled} stalled" if stats.stalled else ""
     print(f"loop: {stats.rate_hz:.1f} Hz achieved, worst cycle {stats.worst_cycle_s * 1000:.2f} ms "
-          f"(host), {stats.overruns} overruns{bound}")
+          f"(host), {stats.overruns} overruns{bound}{stalled}")
     if stats.cycles and stats.overruns > 0.05 * stats.cycles:
         print(f"armctl {verb}: the host made {stats.overruns} of {stats.cycles} cycles late; "
               "lower control.rate_hz, or give the loop a processor (control.realtime_priority)",
               file=sys.stderr)
+    if stats.cycles and stats.stalled > 0.05 * stats.cycles:
+        print(f"armctl {verb}: the loop was kept off the processor in {stats.stalled} of "
+              f"{stats.cycles} cycles (another program, or a virtual machine's host, had it); "
+              "give the loop a processor of its own (control.realtime_priority, a quieter "
+              "machine, not a busy virtual machine)", file=sys.stderr)
     if stats.cycles and stats.bus_bound > 0.05 * stats.cycles:
         print(f"armctl {verb}: the bus set the rate in {stats.bus_bound} of {stats.cycles} "
               "cycles (their statuses came in too late for control.rate_hz); lower "

@@ -215,6 +215,7 @@ class CycleTiming(NamedTuple):
     clearance_s: float
     write_s: float
     bus_wait_s: float = 0.0
+    off_cpu_s: float = 0.0  # of the rest, the wall time the thread did not run (wall clock)
 
 
 class Controller:
@@ -379,11 +380,13 @@ class Controller:
         assert self.q_cmd is not None
         joints = self.joints
         started = time.perf_counter()
+        cpu_started = time.thread_time()
         t = self.clock.now()
         waited = joints.bus_wait_s
         joints.request_positions()
         t_sent = time.perf_counter()
         sent_at = self.clock.now()
+        cpu_sent = time.thread_time()
         try:
             step, clearance, refused, t_ik, t_shape = self._command(t_sent)
             t_guard = time.perf_counter()
@@ -397,6 +400,7 @@ class Controller:
         before_collect = joints.bus_wait_s
         q = np.asarray(joints.collect_positions(), dtype=float)
         collected_at = self.clock.now()
+        cpu_collected = time.thread_time()
         collect_wait = joints.bus_wait_s - before_collect
         check_in_range(q, self.lower, self.upper, self.arm.names)
         t_read = time.perf_counter()
@@ -409,15 +413,20 @@ class Controller:
         error, orientation_error, tip = tip_errors(self.arm, q, self.targets)
         present_clearance = self._clearance(q) if self._clearance is not None else math.inf
         done = time.perf_counter()
+        cpu = time.thread_time() - cpu_started
         bus_wait = joints.bus_wait_s - waited
         if collect_wait > 0:
             # The statuses were still on the wire when the command was ready: the request's
             # whole round trip was the bus's, and the host's work inside it was hidden behind
             # the wire (however long it took), so it did not make the cycle late.
             bus_wait += (collected_at - sent_at) - collect_wait
+            cpu -= cpu_collected - cpu_sent
+        # Of the host's part of the cycle, the time its thread did not run (another thread, the
+        # kernel, or a virtual machine's host had the processor): thread_time leaves it out.
+        off_cpu = 0.0 if self.clock.simulated else max(0.0, (done - started) - bus_wait - cpu)
         timing = CycleTiming((t_sent - started) + (t_read - t_prepared), t_ik - t_sent,
                              t_shape - t_ik, t_guard - t_shape,
-                             (t_prepared - t_guard) + (t_write - t_read), bus_wait)
+                             (t_prepared - t_guard) + (t_write - t_read), bus_wait, off_cpu)
         cyc = Cycle(self.cycles, t, q, sent, tip, error, clearance, present_clearance,
                     max(abs(v) for v in self.velocity.tolist()), done - started, timing,
                     orientation_error)
@@ -427,7 +436,7 @@ class Controller:
                                         self.stop_reason if refused else "",
                                         joints.last_present_ticks, joints.last_goal_ticks))
         self.cycles += 1
-        self._pacer.wait(cyc.work_s, timing.bus_wait_s)
+        self._pacer.wait(cyc.work_s, timing.bus_wait_s, timing.off_cpu_s)
         return cyc
 
     def _command(self, t0: float) -> tuple[Step, float, bool, float, float]:

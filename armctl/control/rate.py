@@ -28,6 +28,7 @@ class LoopStats(NamedTuple):
     realtime: bool = False  # the loop's thread ran under SCHED_FIFO (`control.realtime_priority`)
     bus_bound: int = 0
     awake: bool = False  # the cores were kept out of their sleep states (`awake_cores`)
+    stalled: int = 0  # late cycles the loop's thread spent off the processor (see `Pacer`)
 
 
 class Pacer:
@@ -44,8 +45,13 @@ class Pacer:
     asked for is more than the bus carries (at 1 Mbaud three servos' sync write and sync read
     take 910 µs of wire, more with the adapter's turn-arounds, so `rate_hz: 1000` cannot be
     kept). An
-    *overrun*: the host's own time (computing, being scheduled late, a sleep that overshot)
-    made it late; the host did not keep up."""
+    *stalled*: late by more than that, but no more than the time the loop's thread was kept off
+    the processor while it should have been running (``off_cpu_s``: the cycle's wall time
+    outside the bus less the thread's own processor time, and how late the sleep before it
+    woke): another thread or the kernel ran instead, or, on a virtual machine, its host took
+    the processor away (stolen time, which Linux leaves out of a thread's own time). Faster
+    code would not have helped; a quieter or dedicated processor would. An *overrun*: the
+    host's own work made it late; the host did not keep up."""
 
     def __init__(self, clock: Clock, period: float, *, priority: int = 0) -> None:
         self.clock = clock
@@ -53,6 +59,8 @@ class Pacer:
         self.priority = priority
         self.overruns = 0
         self.bus_bound = 0
+        self.stalled = 0
+        self._overslept = 0.0  # how late the last sleep woke past its deadline
         self.realtime = False  # whether the loop's thread runs under SCHED_FIFO now
         self._restore: Callable[[], None] | None = None
         self._wake: Callable[[], None] | None = None  # releases `awake_cores`' request
@@ -97,20 +105,27 @@ class Pacer:
             self._froze = False
             gc.unfreeze()  # the caller's objects are collectable again
 
-    def wait(self, work_s: float, bus_wait_s: float = 0.0) -> None:
-        """Count the cycle that took ``work_s``, ``bus_wait_s`` of it on the bus (on this
-        clock), and sleep until the next tick."""
+    def wait(self, work_s: float, bus_wait_s: float = 0.0, off_cpu_s: float = 0.0) -> None:
+        """Count the cycle that took ``work_s``, ``bus_wait_s`` of it on the bus and
+        ``off_cpu_s`` of the rest with its thread off the processor (on this clock), and sleep
+        until the next tick."""
         self._work.append(work_s)
         self._deadline += self.period
         now = self.clock.now()
+        overslept, self._overslept = self._overslept, 0.0
         if now > self._deadline:
-            if now - self._deadline <= bus_wait_s:
+            late = now - self._deadline
+            if late <= bus_wait_s:
                 self.bus_bound += 1
+            elif late <= bus_wait_s + off_cpu_s + overslept:
+                self.stalled += 1
             else:
                 self.overruns += 1
             self._deadline = now
             return
         self.clock.sleep(self._deadline - now)
+        if not self.clock.simulated:
+            self._overslept = max(0.0, self.clock.now() - self._deadline)
 
     def stats(self) -> LoopStats:
         cycles = len(self._work)
@@ -118,4 +133,5 @@ class Pacer:
         rate = cycles / elapsed if elapsed > 0 else 0.0
         work = np.asarray(self._work) if self._work else np.zeros(1)
         return LoopStats(cycles, elapsed, rate, float(work.max()), float(np.median(work)),
-                         self.overruns, self.realtime, self.bus_bound, self._wake is not None)
+                         self.overruns, self.realtime, self.bus_bound, self._wake is not None,
+                         self.stalled)

@@ -116,6 +116,6 @@ def run_curses(config: ArmConfig, port: str | None = None, *,
         wall = time.monotonic() - started
     print(f"teleop: {keys} keys, {stats.cycles} cycles at {stats.rate_hz:.1f} Hz, worst cycle "
           f"{stats.worst_cycle_s * 1000:.2f} ms, {stats.overruns} overruns, {stats.bus_bound} "
-          f"bus-bound, {painted[0]} redraws "
+          f"bus-bound, {stats.stalled} stalled, {painted[0]} redraws "
           f"({painted[0] / wall if wall > 0 else 0.0:.1f} Hz)")
     return 0

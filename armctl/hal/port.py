@@ -120,7 +120,8 @@ class SerialPort(_Timing, PortHandler):
 
     def readPort(self, length: int) -> bytes:  # noqa: N802 (SDK's name)
         """The SDK's read (pyserial, timeout 0: whatever is there, at most ``length``), after
-        blocking in select() until a byte is there or the status timeout runs out.
+        blocking in select() until a byte is there or the status timeout runs out (no select
+        when bytes are already in: only a real wait counts in ``bus_wait_s``).
 
         Why: the SDK's packet code calls this in a loop until its timeout, so with nothing to
         read yet it spins a core at 100 % for the whole reply time; on a machine with few cores
@@ -128,7 +129,8 @@ class SerialPort(_Timing, PortHandler):
         packet code, the bytes returned and the timeout results stay the SDK's: the wait ends
         at the same deadline ``isPacketTimeout`` checks and returns as soon as data arrives.
         """
-        if length > 0 and os.name == "posix" and self.ser is not None:
+        if length > 0 and os.name == "posix" and self.ser is not None \
+                and not self.ser.in_waiting:  # bytes already in: no wait, none counted
             wait_ms = self.packet_timeout - self.getTimeSinceStart()
             if wait_ms > 0:
                 t0 = time.monotonic()

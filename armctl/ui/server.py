@@ -196,7 +196,8 @@ def run_loop(hub: Hub, live: Any, scene: Any, *, teach_per_cycle: int = 1) -> st
         if "rate_hz" in live_state:
             stats_at = now
             stats = {k: live_state[k]
-                     for k in ("rate_hz", "worst_ms", "overruns", "bus_bound", "cycles")}
+                     for k in ("rate_hz", "worst_ms", "overruns", "bus_bound", "stalled",
+                               "cycles")}
         live_state.update(stats)
         hub.publish({"live": live_state, "teach": scene.snapshot()})
 

@@ -201,8 +201,8 @@ class LiveArm:
         if with_stats:
             stats = c.stats()
             out.update(rate_hz=round(stats.rate_hz, 2), overruns=stats.overruns,
-                       bus_bound=stats.bus_bound, worst_ms=round(stats.worst_cycle_s * 1e3, 3),
-                       cycles=stats.cycles)
+                       bus_bound=stats.bus_bound, stalled=stats.stalled,
+                       worst_ms=round(stats.worst_cycle_s * 1e3, 3), cycles=stats.cycles)
         return out
 
 

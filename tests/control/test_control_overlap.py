@@ -149,3 +149,39 @@ def test_a_cycle_that_fails_while_computing_leaves_no_status_for_the_next_exchan
     torque = joints.models[joints.ids[0]].item("Torque Enable")
     assert joints.bus.read(joints.ids[0], torque) == 1
     assert list(joints.read_ticks()) == [chain.servo(i).present_ticks for i in joints.ids]
+
+
+@pytest.mark.parametrize(("hold", "late_as"), [("asleep", "stalled"), ("computing", "overruns")])
+def test_a_cycle_kept_off_the_processor_is_stalled_and_a_slow_one_an_overrun(on_a_pty, hold,
+                                                                             late_as):
+    # 100 Hz: an IK that holds the loop 40 ms makes the cycle ~30 ms late, longer than its
+    # statuses took (~9 ms at 57,600 baud). Asleep (the thread off the processor, as when
+    # another thread or a virtual machine's host has it) that is a stall; computing for all
+    # of it, the host's own work made it late.
+    import time
+
+    ctl, _ = on_a_pty
+    ctl.enable_torque()
+    ctl.set_tip_target(0.05, 0.2)
+    ctl.cycle()
+    solve = ctl._solver
+
+    def held(q: np.ndarray, targets: Sequence[Target]) -> np.ndarray:
+        if hold == "asleep":
+            time.sleep(0.04)
+        else:
+            end = time.thread_time() + 0.04
+            while time.thread_time() < end:
+                pass
+        return solve(q, targets)
+
+    ctl._solver = held
+    before = ctl.stats()
+    for _ in range(3):
+        ctl.cycle()
+    after = ctl.stats()
+    counts = {name: getattr(after, name) - getattr(before, name)
+              for name in ("stalled", "overruns", "bus_bound")}
+    assert counts == {"stalled": 0, "overruns": 0, "bus_bound": 0, late_as: 3}
+    if hold == "asleep":
+        assert ctl.last.timing.off_cpu_s >= 0.035

@@ -249,3 +249,41 @@ def test_a_realtime_loop_keeps_the_cores_awake_while_it_runs(monkeypatch, clock,
     pacer.stop()
     assert requests == (["held", "released"] if asked else [])
     assert not pacer.stats().awake
+
+
+class OversleepingClock(StepClock):
+    """A wall clock (as far as the pacer knows) whose sleeps end ``late`` past their end."""
+
+    simulated: ClassVar[bool] = False
+
+    def __init__(self, late: float) -> None:
+        super().__init__()
+        self.late = late
+
+    def sleep(self, dt: float) -> None:
+        super().sleep(dt)
+        self.t += self.late
+
+
+def test_a_cycle_late_while_its_thread_was_off_the_processor_is_stalled() -> None:
+    clock = StepClock()
+    pacer = Pacer(clock, 1.0)
+    clock.work(1.5)  # 0.3 on the bus, 0.4 with the thread off the processor: stalled
+    pacer.wait(1.5, bus_wait_s=0.3, off_cpu_s=0.4)
+    clock.work(1.5)  # the same lateness with only 0.1 off it: the host's work made it late
+    pacer.wait(1.5, bus_wait_s=0.3, off_cpu_s=0.1)
+    stats = pacer.stats()
+    assert (stats.bus_bound, stats.stalled, stats.overruns) == (0, 1, 1)
+
+
+def test_a_sleep_that_woke_late_stalls_the_cycle_after_it_not_overruns_it() -> None:
+    clock = OversleepingClock(late=0.4)
+    pacer = Pacer(clock, 1.0)
+    clock.work(0.5)
+    pacer.wait(0.5, bus_wait_s=0.2)  # on time; its sleep wakes 0.4 late
+    clock.work(0.9)  # ends 0.3 past its deadline: 0.2 on the bus, the rest the late wake-up
+    pacer.wait(0.9, bus_wait_s=0.2)
+    clock.work(1.4)  # late by 0.4 with 0.2 on the bus and no late wake-up before it
+    pacer.wait(1.4, bus_wait_s=0.2)
+    stats = pacer.stats()
+    assert (stats.bus_bound, stats.stalled, stats.overruns) == (0, 1, 1)

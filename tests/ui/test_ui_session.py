@@ -34,5 +34,7 @@ def test_the_page_gets_overruns_and_bus_bound_cycles_apart() -> None:
         for _ in range(5):
             live.tick()
         state = live.snapshot(with_stats=True)
-    assert {"overruns", "bus_bound", "cycles", "rate_hz"} <= set(state)
-    assert state["cycles"] >= 5 and state["overruns"] >= 0 and state["bus_bound"] >= 0
+    assert {"overruns", "bus_bound", "stalled", "cycles", "rate_hz"} <= set(state)
+    assert state["cycles"] >= 5
+    assert all(isinstance(state[k], int) and state[k] >= 0
+               for k in ("overruns", "bus_bound", "stalled"))

@@ -242,7 +242,7 @@ function onState(s) {
       `error   ${mm(l.error)}`,
       `clear   ${l.clearance === null ? "(no obstacles)" : mm(l.clearance)}`,
       `loop    ${(l.rate_hz ?? 0).toFixed(1)} Hz, worst ${(l.worst_ms ?? 0).toFixed(2)} ms`,
-      `        ${l.overruns ?? 0} overruns, ${l.bus_bound ?? 0} bus-bound, ${l.cycles ?? 0} cycles`,
+      `        ${l.overruns ?? 0} overruns, ${l.bus_bound ?? 0} bus-bound, ${l.stalled ?? 0} stalled, ${l.cycles ?? 0} cycles`,
       `ik      ${l.method}, λ ${l.damping}, avoid ${l.avoidance}`,
       `step    ${l.step_mm} mm   torque ${l.torque ? "on" : "OFF"}  ${l.held ? "HOLD" : "moving"}`,
     ] : [
