@@ -132,3 +132,31 @@ def test_scan_without_expectations_is_one_broadcast_ping() -> None:
     bus = sim_bus(unplugged=frozenset({2}))
     assert [p.id for p in bus.scan(expected=())] == [1]
     assert [p.id for p in bus.scan(expected=(1, 2))] == [1]  # 2 never answers: not made up
+
+
+def test_a_fast_status_with_byte_stuffing_reads_the_positions_it_carries() -> None:
+    # Below zero (multi-turn, Extended Position Control Mode) Present Position is .. FF FF on
+    # the wire; where the CRC byte after it is FD, the servo stuffs an FD after the FF FF FD
+    # (e-manual "byte stuffing"), which the SDK's fast read does not undo: the reader must, or
+    # it reads the wrong bytes. -2210 is the first such position of servo 1 next to servo 2.
+    bus = sim_bus()
+    chain = bus.port.chain
+    reader = bus.sync_reader(XL430.item("Present Position"), (1, 2), fast=True)
+    handle = chain.handle
+    wire: list[bytes] = []
+
+    def recorded(data: bytes, baudrate: int | None = None):
+        replies = handle(data, baudrate)
+        wire.extend(r.data for r in replies)
+        return replies
+
+    chain.handle = recorded
+    chain.servo(1).set_value("Operating Mode", 4)
+    retried = bus.retried
+    for ticks in (-2209, -2210):
+        chain.servo(1).set_present_ticks(ticks)
+        chain.servo(2).set_present_ticks(2048)
+        wire.clear()
+        assert reader.read(signed=True) == [ticks, 2048]
+    assert b"\xff\xff\xfd\xfd" in wire[0][7:]  # the last one was stuffed
+    assert bus.retried == retried  # read from the fast status itself, not servo by servo
