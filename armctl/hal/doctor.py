@@ -132,6 +132,7 @@ def servo_checks(port: PortHandler, config, calibration: Calibration | None) -> 
     joints = {j.id: j for j in calibration.joints} if calibration is not None else {}
     checks: list[Check] = []
     firmware: dict[str, dict[int, int]] = {}
+    answered: list[int] = []
     for i, servo in enumerate(config.servos):
         label = f"ID {servo.id} ({servo.link})"
         m = servo.model
@@ -160,6 +161,7 @@ def servo_checks(port: PortHandler, config, calibration: Calibration | None) -> 
             continue
         checks.append(Check(label, OK, f"{m.name} at {bus_cfg.baudrate} baud, Protocol "
                             f"{bus_cfg.protocol:.1f}"))
+        answered.append(servo.id)
         firmware.setdefault(m.name, {})[servo.id] = ping.firmware
         try:
             checks += _health(bus, servo, label, joints.get(servo.id))
@@ -174,7 +176,28 @@ def servo_checks(port: PortHandler, config, calibration: Calibration | None) -> 
         elif versions:
             checks.append(Check(f"firmware {name}", OK,
                                 f"{next(iter(versions.values()))} on all {len(versions)}"))
+    if bus_cfg.protocol != PROTOCOL1 and answered == [s.id for s in config.servos]:
+        checks.append(_fast_read_check(bus, port, config))
     return checks
+
+
+def _fast_read_check(bus, port: PortHandler, config) -> Check:
+    """Whether the control cycle will read with FAST SYNC READ (`JointArm.use_fast_read`)."""
+    from armctl.hal.arm import _clock_of, shared_item
+
+    name = "fast sync read"
+    if not config.bus.fast_sync_read:
+        return Check(name, SKIP, "off (bus.fast_sync_read: false): the cycle uses the plain "
+                     "sync read")
+    item = shared_item([s.model for s in config.servos], "Present Position", config.where)
+    reader = bus.sync_reader(item, [s.id for s in config.servos], fast=True)
+    if reader.fast_answers(_clock_of(port).sleep):
+        return Check(name, OK, f"all {len(config.servos)} servos answer it: the cycle reads "
+                     "their positions in one status packet")
+    return Check(name, SKIP, "not answered: the cycle uses the plain sync read (a status per "
+                 "servo, more wire time a cycle)",
+                 "X-series servos answer it from firmware 45 on: update them with Dynamixel "
+                 "Wizard 2.0 (Firmware Update) for the faster cycle")
 
 
 def _no_reads(label: str) -> Check:

@@ -158,7 +158,7 @@ def test_cli_doctor_fix_then_passes(capsys):
     assert main(["doctor", "--config", XL430, "--fix"]) == 0
     out = capsys.readouterr().out
     assert "fixed servo ID 1: Return Delay Time := 0" in out
-    assert "all 25 checks passed" in out
+    assert "all 26 checks passed" in out
 
 
 def test_cli_doctor_on_a_missing_device_names_the_fix(tmp_path, capsys):
@@ -230,3 +230,32 @@ def test_cli_doctor_over_a_real_serial_device_names_a_hot_servo(capsys):
     assert f"port {server.path}" in out and "exists, readable and writable" in out
     assert re.search(r"ID 3 \(hand\) temperature +FAIL +\d+ °C \(shuts down at 72 °C\)", out)
     assert "fix: let it cool" in out and re.search(r"ID 1 \(upper\) temperature +ok", out)
+
+
+def test_doctor_says_whether_the_cycle_will_read_with_fast_sync_read():
+    from dataclasses import replace
+
+    config = load_config(XL430, require_calibration=False)
+    arm = connect(config, quiet=True)
+    try:
+        def fast(cfg):
+            return {c.name: c for c in bus_checks(arm.port, cfg, arm.calibration)}.get(
+                "fast sync read")
+
+        assert fast(config).status == OK
+        off = replace(config, bus=replace(config.bus, fast_sync_read=False))
+        assert fast(off).status == SKIP and "bus.fast_sync_read: false" in fast(off).found
+        chain = arm.port.chain
+        handle = chain.handle
+        chain.handle = lambda data, baudrate=None: ([] if data[7] == 0x8A  # old firmware
+                                                    else handle(data, baudrate))
+        old = fast(config)
+        assert old.status == SKIP and "plain sync read" in old.found and "firmware" in old.fix
+    finally:
+        arm.close(on_exit="torque_off")
+    ax = load_config(AX12A, require_calibration=False)  # Protocol 1.0 has no such read
+    arm = connect(ax, quiet=True)
+    try:
+        assert "fast sync read" not in {c.name for c in bus_checks(arm.port, ax, arm.calibration)}
+    finally:
+        arm.close(on_exit="torque_off")
