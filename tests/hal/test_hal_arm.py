@@ -230,58 +230,43 @@ def test_a_lost_status_is_read_again_from_that_servo_alone(config_factory) -> No
     are read one by one; the reading is the same as without the loss."""
     arm = connect(config_factory(bus={**ARM["bus"], "fast_sync_read": False}), quiet=True)
     try:
-        _lost_status_of_servo_2(arm)
+        reread, statuses = _reread_after_losing(
+            arm, lambda replies: [r for r in replies if r.servo_id != 2])
     finally:
         arm.close(on_exit="torque_off")
+    assert (reread, statuses) == (2, 3)  # servos 2 and 3 re-read, servo 1 kept
 
 
 def test_a_lost_fast_status_is_read_again_servo_by_servo(arm: JointArm) -> None:
     """The fast read's one status lost: each servo is read on its own, the reading the same."""
     assert arm.fast_read
+    assert _reread_after_losing(arm, lambda replies: []) == (3, 1)  # one status held all three
+
+
+def _reread_after_losing(arm: JointArm, lose) -> tuple[int, int]:
+    """Read the positions with ``lose`` applied to the first exchange's statuses; the reading
+    must be the one without the loss. Returns the servos read again and the statuses lost from.
+    """
     arm.enable()
     clean = arm.read_positions()
     chain = arm.port.chain
     handle = chain.handle
-    lost: list[int] = []
+    statuses: list[int] = []
 
-    def drop_the_first(data: bytes, baudrate: int | None = None):
+    def losing(data: bytes, baudrate: int | None = None):
         replies = handle(data, baudrate)
-        if not lost:
-            lost.append(len(replies))
-            return []
+        if not statuses:
+            statuses.append(len(replies))
+            return lose(replies)
         return replies
 
-    chain.handle = drop_the_first
+    chain.handle = losing
     try:
         before = arm.bus.retried
         np.testing.assert_array_equal(arm.read_positions(), clean)
     finally:
         chain.handle = handle
-    assert lost == [1]  # one status held all three
-    assert arm.bus.retried - before == 3
-
-
-def _lost_status_of_servo_2(arm: JointArm) -> None:
-    arm.enable()
-    clean = arm.read_positions()
-    chain = arm.port.chain
-    seen: list[int] = []
-    handle = chain.handle
-
-    def drop_first_of_servo_2(data: bytes, baudrate: int | None = None):
-        replies = handle(data, baudrate)
-        if not seen:
-            seen.append(1)
-            return [r for r in replies if r.servo_id != 2]
-        return replies
-
-    chain.handle = drop_first_of_servo_2
-    try:
-        before = arm.bus.retried
-        np.testing.assert_array_equal(arm.read_positions(), clean)
-    finally:
-        chain.handle = handle
-    assert arm.bus.retried - before == 2  # servos 2 and 3 re-read, servo 1 kept
+    return arm.bus.retried - before, statuses[0]
 
 
 def test_unplugged_servo_raises_comm_error_naming_it(arm: JointArm) -> None:
