@@ -38,20 +38,19 @@ class Pacer:
     tick of the old grid would idle the bus for most of a period after every slightly late cycle
     and halve the rate; ROS's ``Rate::sleep`` resets the same way).
 
-    A late cycle is one of two things to a user. *Bus-bound*: it was late by no more than its
+    A late cycle is one of three things to a user. *Bus-bound*: it was late by no more than its
     time on the bus (``bus_wait_s``: the waits for the statuses and for a paced write, and the
     sync read's round trip when work hid behind it; `armctl.control.loop.CycleTiming`), so the
     host's own work fitted in the period and a faster host would not have made it: the rate
     asked for is more than the bus carries (at 1 Mbaud three servos' sync write and sync read
     take 910 µs of wire, more with the adapter's turn-arounds, so `rate_hz: 1000` cannot be
-    kept). An
-    *stalled*: late by more than that, but no more than the time the loop's thread was kept off
-    the processor while it should have been running (``off_cpu_s``: the cycle's wall time
-    outside the bus less the thread's own processor time, and how late the sleep before it
-    woke): another thread or the kernel ran instead, or, on a virtual machine, its host took
-    the processor away (stolen time, which Linux leaves out of a thread's own time). Faster
-    code would not have helped; a quieter or dedicated processor would. An *overrun*: the
-    host's own work made it late; the host did not keep up."""
+    kept). *Stalled*: late by more than that, but no more than the time the loop's thread was
+    kept off the processor while it should have been running (``off_cpu_s``: the cycle's wall
+    time outside the bus less the thread's own processor time, and how late the sleep before
+    it woke): another thread or the kernel ran instead, or, on a virtual machine, its host
+    took the processor away (stolen time, which Linux leaves out of a thread's own time).
+    Faster code would not have helped; a quieter or dedicated processor would. An *overrun*:
+    the host's own work made it late; the host did not keep up."""
 
     def __init__(self, clock: Clock, period: float, *, priority: int = 0) -> None:
         self.clock = clock
