@@ -28,7 +28,7 @@ import threading
 import time
 import tty
 
-from armctl.clock import awake_cores, realtime_scheduling, tight_timer_slack
+from armctl.clock import realtime_scheduling, tight_timer_slack
 from armctl.sim.chain import SimChain, StatusReply
 from armctl.sim.clock import SimClock
 from armctl.sim.protocol import BROADCAST_ID, HEADER, Instruction
@@ -121,13 +121,14 @@ class PtyServer:
     def serve_forever(self, poll_s: float = 0.05) -> None:
         """Answer instruction packets until `stop` (from a signal handler or another thread)."""
         self._serving = True
-        restore = wake = None
+        restore = None
         if self.pace:
             tight_timer_slack()
+            # Not `awake_cores`: that request holds for the whole machine, the client's cores
+            # too, and a stand-in must not make the client's machine faster than it is (a
+            # real-time client asks for it itself). Its statuses may then come ~20 µs late,
+            # an error that can only make a bench's numbers worse, never better.
             restore = realtime_scheduling(PACE_PRIORITY)
-            # A servo has a processor of its own, always awake: so is the stand-in's (it
-            # woke up to ~20 µs late for a status otherwise).
-            wake = awake_cores()
         self.realtime = restore is not None
         try:
             while not self._stop.is_set():
@@ -154,8 +155,6 @@ class PtyServer:
             self._serving = False
             if restore is not None:
                 restore()
-            if wake is not None:
-                wake()
             self.close()
 
     def _answer(self, data: bytes, received: float) -> None:
