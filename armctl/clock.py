@@ -99,6 +99,7 @@ def realtime_scheduling(priority: int) -> Callable[[], None] | None:
 
 
 CPU_DMA_LATENCY = "/dev/cpu_dma_latency"  # the PM QoS device (Documentation/power/pm_qos_interface)
+_awake_requests = 0  # `awake_cores` requests this process holds now
 
 
 def awake_cores(device: str = CPU_DMA_LATENCY) -> Callable[[], None] | None:
@@ -124,14 +125,29 @@ def awake_cores(device: str = CPU_DMA_LATENCY) -> Callable[[], None] | None:
     except OSError:
         os.close(fd)
         return None
+    global _awake_requests
+    _awake_requests += 1
+    released = False
 
     def release() -> None:
+        global _awake_requests
+        nonlocal released
+        if released:
+            return
+        released = True
+        _awake_requests -= 1
         try:
             os.close(fd)
         except OSError:
             pass
 
     return release
+
+
+def cores_awake() -> bool:
+    """Whether this process holds an `awake_cores` request now (an idle core polls instead of
+    sleeping, so a kernel worker woken for it starts at once)."""
+    return _awake_requests > 0
 
 
 def realtime_thread() -> bool:
@@ -147,5 +163,5 @@ def realtime_thread() -> bool:
     return policy & ~getattr(os, "SCHED_RESET_ON_FORK", 0) == fifo
 
 
-__all__ = ["Clock", "SteppedClock", "WallClock", "awake_cores", "realtime_scheduling",
-           "realtime_thread", "tight_timer_slack"]
+__all__ = ["Clock", "SteppedClock", "WallClock", "awake_cores", "cores_awake",
+           "realtime_scheduling", "realtime_thread", "tight_timer_slack"]

@@ -32,7 +32,7 @@ from pathlib import Path
 
 from dynamixel_sdk import PortHandler
 
-from armctl.clock import Clock, realtime_thread
+from armctl.clock import Clock, cores_awake, realtime_thread
 from armctl.errors import CommError, HardwareError, InputError
 
 log = logging.getLogger(__name__)
@@ -98,7 +98,11 @@ class SerialPort(_Timing, PortHandler):
         write and the sync read ~250 µs late, in runs of cycles, and the loop lost 10-25 % of
         the bus's rate. The sleep gives the worker the processor (bytes over in 65 µs median
         instead of 250). A USB adapter's write is submitted in the call itself: hardware never
-        pays for it.
+        pays for it. Not while the cores are kept awake (`armctl.clock.awake_cores`): the
+        worker then starts at once on the idle core, which polls instead of sleeping (the
+        server heard the bytes 29-44 µs after the write without the sleep, 48-52 with it), and
+        each sleep cost ~25 µs of the loop's processor time for its timer on this virtual
+        machine, now and then a millisecond.
         """
         if os.name != "posix" or self.ser is None:
             return super().writePort(packet)
@@ -114,7 +118,7 @@ class SerialPort(_Timing, PortHandler):
                 select.select([], [fd], [])
         if self._pty is None:
             self._pty = _is_pty(self.ser)
-        if self._pty and realtime_thread():
+        if self._pty and realtime_thread() and not cores_awake():
             time.sleep(PTY_HANDOVER_S)
         return sent
 

@@ -213,17 +213,20 @@ def test_awake_cores_writes_a_zero_latency_request_and_holds_it_until_released(t
     # the PM QoS interface: a 32-bit 0 written to /dev/cpu_dma_latency lasts while it is open
     import os
 
-    from armctl.clock import awake_cores
+    from armctl.clock import awake_cores, cores_awake
 
     device = tmp_path / "cpu_dma_latency"
     device.write_bytes(b"")
+    assert not cores_awake()
     release = awake_cores(str(device))
-    assert release is not None
+    assert release is not None and cores_awake()
     assert device.read_bytes() == b"\0\0\0\0"
     held = [fd for fd in os.listdir("/proc/self/fd")
             if os.path.realpath(f"/proc/self/fd/{fd}") == str(device)]
     assert len(held) == 1
     release()
+    release()  # twice is once
+    assert not cores_awake()
     assert not os.path.exists(f"/proc/self/fd/{held[0]}") or \
         os.path.realpath(f"/proc/self/fd/{held[0]}") != str(device)
     assert awake_cores(str(tmp_path / "missing")) is None  # not allowed: skipped, no error

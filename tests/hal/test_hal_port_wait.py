@@ -98,3 +98,19 @@ def test_a_write_sends_the_whole_packet_at_once(pty_port) -> None:
         if select.select([master], [], [], 0.1)[0]:
             got += os.read(master, 64)
     assert got == bytes(range(29))
+
+
+@pytest.mark.parametrize(("awake", "slept"), [(False, [20e-6]), (True, [])])
+def test_a_realtime_write_to_a_pty_hands_it_over_unless_the_cores_are_kept_awake(
+        pty_port, monkeypatch, awake, slept) -> None:
+    # a real-time loop sleeps 20 µs after a pty write so the kernel worker that delivers the
+    # bytes gets its processor; with the cores kept awake the worker starts on an idle one
+    import armctl.hal.port as hal_port
+
+    port, master = pty_port
+    sleeps: list[float] = []
+    monkeypatch.setattr(hal_port, "realtime_thread", lambda: True)
+    monkeypatch.setattr(hal_port, "cores_awake", lambda: awake)
+    monkeypatch.setattr(hal_port.time, "sleep", sleeps.append)
+    assert port.writePort(list(range(10))) == 10
+    assert sleeps == slept
