@@ -17,7 +17,8 @@ How a block is run:
   one's output (`--log run.jsonl`, then `render run.jsonl`).
 - An HTML comment on the line just before the fence steers it: `<!-- test: skip (why) -->`,
   `<!-- test: slow -->` (kept out of `make test`), `<!-- test: expect "text" -->` (the output
-  must contain the text; repeatable).
+  must contain the text; repeatable), `<!-- test: needs MODULE -->` (skipped where an optional
+  package the output shows, such as a benchmark's peer, is not installed).
 - Lines that need hardware, root or a person are not run, and say so in the skip reason:
   serial devices (/dev/tty*, COM*), sudo, pip install, make, and the interactive commands
   (teleop, calibrate, setup, ui, sim serve).
@@ -176,6 +177,8 @@ def test_example_runs_as_written(block: Block, workdirs, tmp_path_factory):
     for d in block.directives:
         if d.startswith("skip"):
             pytest.skip(d)
+        if d.startswith("needs "):
+            pytest.importorskip(d.removeprefix("needs ").strip())
     if block.lang == "python" and "matplotlib" in block.text:
         pytest.importorskip("matplotlib")
     cwd = _workdir(workdirs, tmp_path_factory, block.file)

@@ -61,6 +61,7 @@ WITNESS_STEP = 0.02  # rad: the witness's joint step (max-norm) between waypoint
 REACH_TOL = 1e-3  # m: reached = status reached, tip within 1 mm, no collision, hold kept
 HOLD_TOL = 1e-3  # m: the held tip's allowed drift along the path
 BEST_TOL = 5e-3  # m: an impossible answer within this of the reference's best pose
+MAX_MISSES = 20_000  # draws for one scene ("gap" took 3,681 for seed 6's third tree scene)
 REF_SAMPLES = 3000  # the reference's uniform samples
 REF_NEIGHBOURS = 10  # graph edges per sample (k nearest)
 REF_REFINE = 12  # explored nodes nearest the target refined by pattern search
@@ -396,18 +397,21 @@ def _unit(rng: np.random.Generator) -> np.ndarray:
 
 
 def generate(cls: str, count: int, seed: int = 0) -> list[Scene]:
-    """`count` scenes of `cls`, the kinds in turn; the same ones for the same seed."""
+    """`count` scenes of `cls`, the kinds in turn; the same ones for the same seed. A kind is
+    drawn for until it is made (at most `MAX_MISSES` draws in a row): a budget for all the
+    scenes together ran out on the rarest kind and returned fewer than asked."""
     rng = np.random.default_rng([_STREAM, seed, CLASSES.index(cls)])
     kinds = TREE_KINDS if cls == "heldout-tree" else IMPOSSIBLE_KINDS
     make = make_tree if cls == "heldout-tree" else make_impossible
     out: list[Scene] = []
-    attempts = 0
-    while len(out) < count and attempts < 400 * count:
-        attempts += 1
+    misses = 0
+    while len(out) < count and misses < MAX_MISSES:
         kind = kinds[len(out) % len(kinds)]
         made = make(rng, kind)
         if made is None:
+            misses += 1
             continue
+        misses = 0
         arm, start, targets, obs = made
         out.append(Scene(f"{cls}-{kind}-{len(out):03d}", cls, kind, arm,
                          tuple(float(v) for v in start), targets, obs))

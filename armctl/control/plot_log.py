@@ -94,6 +94,11 @@ def _draw_limit(ax: Any, values: list[float] | None, name: str, unit: str, color
                        label=f"±{name} joint {j + 1}: {v:g} {unit}" if sign > 0 else None)
 
 
+def _number(value: Any) -> bool:
+    """A record's time that can be plotted: a number, not a bool, a string or missing."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def plot_log(path: str | os.PathLike[str], out: str | os.PathLike[str],
              limits: dict[str, float] | None = None) -> str:
     """Draw the log at `path` into the image `out`; returns a one-line summary.
@@ -111,8 +116,8 @@ def plot_log(path: str | os.PathLike[str], out: str | os.PathLike[str],
     plt = require_matplotlib()
     records = list(read_log(path))
     cycles = [r for r in records if "cycle" in r and isinstance(r.get("present"), list)
-              and isinstance(r.get("command"), list)]
-    events = [r for r in records if "event" in r and isinstance(r.get("t"), (int, float))]
+              and isinstance(r.get("command"), list) and _number(r.get("t"))]
+    events = [r for r in records if "event" in r and _number(r.get("t"))]
     if not cycles:
         raise InputError(f"log {path}: no control cycles to plot")
     logged = next((r for r in events if r["event"] == "start"), None)

@@ -15,7 +15,10 @@ def test_bench_avoid_reports_every_mode_and_class(capsys):
                  "none"]) == 0
     report = json.loads(capsys.readouterr().out)
     constraint = report["modes"]["constraint"]
-    assert set(constraint) == {"open", "squeeze", "trap", "impossible", "tree", "held", "moving"}
+    generated = {"open", "squeeze", "trap", "impossible", "tree", "held", "moving"}
+    # the held-out classes (armctl.bench.heldout) run in the constraint mode unless named
+    assert set(constraint) == generated | {"heldout-tree", "heldout-impossible"}
+    assert set(report["modes"]["none"]) == generated
     assert constraint["held"]["drift_ok"] == 1.0
     assert all(row["collide"] == 0.0 for row in constraint.values())
     assert report["modes"]["none"]["squeeze"]["collide"] == 1.0
