@@ -89,3 +89,20 @@ def test_other_files_are_not_logs(tmp_path):
     events_only.write_text('{"t": 0.0, "event": "plan"}\n')
     with pytest.raises(InputError, match="no control cycles"):
         plot_log(events_only, tmp_path / "e.png")
+
+
+def test_cycle_records_without_a_time_are_left_out_of_the_plot(tmp_path, figures):
+    # a hand-edited or damaged log: a cycle with no time, one with a string for it, and an
+    # event stamped `true` plot as the rest of the log (they used to raise a KeyError)
+    log = _move_log(tmp_path / "run.jsonl")
+    lines = log.read_text(encoding="utf-8").splitlines()
+    cycles = [i for i, line in enumerate(lines) if '"cycle"' in line]
+    broken = json.loads(lines[cycles[5]])
+    del broken["t"]
+    lines[cycles[5]] = json.dumps(broken)
+    lines[cycles[6]] = json.dumps({**json.loads(lines[cycles[6]]), "t": "soon"})
+    lines.append(json.dumps({"t": True, "event": "note", "text": "stamped true"}))
+    log.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    summary = plot_log(log, tmp_path / "run.png")
+    assert "78 cycles" in summary
+    assert "stamped true" not in figures[0][-2]
