@@ -12,6 +12,7 @@ their addresses come from `armctl.servo_models`, never typed here.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -36,6 +37,10 @@ from armctl.hal.stuffing import packet_handler
 from armctl.servo_models import ControlItem, ServoModel, model_by_number
 
 ALERT_BIT = 0x80
+# Fast sync reads lost in a row (each recovered by reading the servos one by one) after which a
+# reader keeps to the plain sync read: at 5 % status loss five in a row come once in 3.2 M reads.
+FAST_GIVE_UP = 5
+log = logging.getLogger(__name__)
 
 # Hardware Error Status (70) bits, X-series e-manual "Hardware Error Status (70)".
 HARDWARE_ERROR_BITS: tuple[tuple[int, str], ...] = (
@@ -400,6 +405,18 @@ class SyncReader:
         self._tx = self.group.fastSyncReadTxPacket if fast else self.group.txPacket
         self._rx = self.group.fastSyncReadRxPacket if fast else self.group.rxPacket
         self._sent: int | None = None  # the result of a `send` whose statuses are not read yet
+        self._fast_lost = 0  # fast reads lost in a row, each recovered servo by servo
+
+    def _plain_from_now(self, what: str) -> None:
+        """Give up on FAST SYNC READ for this reader: every servo answers on its own, but their
+        one shared status keeps failing (a fast read's servos hand the line over mid-packet,
+        which a marginal bus or adapter may not carry), and each loss costs a status timeout
+        and a read of every servo."""
+        self.fast = False
+        self._tx, self._rx = self.group.txPacket, self.group.rxPacket
+        log.warning("%s: the fast sync read's status was lost %d times in a row, each servo "
+                    "answering on its own; reading with the plain sync read from now on "
+                    "(bus.fast_sync_read: false skips the fast one)", what, FAST_GIVE_UP)
 
     def fast_answers(self, clock_sleep: Callable[[float], None]) -> bool:
         """Whether one FAST SYNC READ gets every servo's part back, nothing retried. A servo
@@ -457,6 +474,12 @@ class SyncReader:
                 group.data_dict[dxl_id] = data
                 group.errors[dxl_id] = error
             group.last_result = True
+            if self.fast:
+                self._fast_lost += 1
+                if self._fast_lost >= FAST_GIVE_UP:
+                    self._plain_from_now(what)
+        elif self.fast:
+            self._fast_lost = 0
         if check:
             errors = group.errors
             for dxl_id in self.ids:

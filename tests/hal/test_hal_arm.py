@@ -243,6 +243,42 @@ def test_a_lost_fast_status_is_read_again_servo_by_servo(arm: JointArm) -> None:
     assert _reread_after_losing(arm, lambda replies: []) == (3, 1)  # one status held all three
 
 
+def test_a_fast_read_that_keeps_failing_gives_way_to_the_plain_one(arm: JointArm,
+                                                                   caplog) -> None:
+    # every servo answers on its own, but their shared fast status never arrives (a bus that
+    # cannot carry the servos' hand-over mid-packet): after five in a row the reader keeps to
+    # the plain sync read; four in a row, then one that arrives, do not make it give up
+    from armctl.hal.bus import FAST_GIVE_UP
+
+    arm.enable()
+    clean = arm.read_positions()
+    chain = arm.port.chain
+    handle = chain.handle
+    lose = [True] * (FAST_GIVE_UP - 1) + [False] + [True] * FAST_GIVE_UP
+
+    def flaky(data: bytes, baudrate: int | None = None):
+        replies = handle(data, baudrate)
+        if data[7] == 0x8A and lose:  # FAST SYNC READ
+            return [] if lose.pop(0) else replies
+        return replies
+
+    chain.handle = flaky
+    try:
+        for _ in range(FAST_GIVE_UP):
+            np.testing.assert_array_equal(arm.read_positions(), clean)
+        assert arm.fast_read  # the fifth arrived: the run of losses was broken
+        for _ in range(FAST_GIVE_UP):
+            np.testing.assert_array_equal(arm.read_positions(), clean)
+        assert not arm.fast_read
+        counters = arm.port.counters
+        counters.reset()
+        np.testing.assert_array_equal(arm.read_positions(), clean)
+        assert counters.rx_packets == 3  # a status per servo now
+    finally:
+        chain.handle = handle
+    assert "plain sync read from now on" in caplog.text
+
+
 def _reread_after_losing(arm: JointArm, lose) -> tuple[int, int]:
     """Read the positions with ``lose`` applied to the first exchange's statuses; the reading
     must be the one without the loss. Returns the servos read again and the statuses lost from.
