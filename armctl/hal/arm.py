@@ -64,6 +64,7 @@ class BusSetup(Protocol):
     latency_timer_ms: float
     timeout_ms: float
     retries: int
+    fast_sync_read: bool  # read the cycle's positions with FAST SYNC READ where it is answered
 
     @property
     def is_sim(self) -> bool: ...
@@ -538,7 +539,7 @@ def _connect(config: ArmSetup, lock: PortLock, calibration: Calibration | None, 
         found = {sid: arm.bus.ping(sid).model_number for sid in config.ids}
         where = str(config.calibration) if config.calibration is not None else config.where
         check_against(calibration, [s.link for s in config.servos], found, where)
-        if getattr(bus, "fast_sync_read", True):
+        if bus.fast_sync_read:
             arm.use_fast_read()
     except BaseException:
         arm.close(on_exit="hold")

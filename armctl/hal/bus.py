@@ -423,19 +423,23 @@ class SyncReader:
         whose firmware predates it answers with an instruction error, or not at all, so after
         a failure the statuses that may still come are waited out (``clock_sleep``, on the
         arm's clock) and discarded before anything else uses the bus."""
-        group = self.group
         port = self.bus.port
-        result = exchange(port, group.fastSyncReadTxPacket)
-        if result == COMM_SUCCESS:
-            try:
-                result = group.fastSyncReadRxPacket()
-            except _PORT_ERRORS as exc:
-                raise lost_port(port, exc) from None
-        if result == COMM_SUCCESS:
+        if self._statuses(exchange(port, self.group.fastSyncReadTxPacket),
+                          self.group.fastSyncReadRxPacket) == COMM_SUCCESS:
             return True
         clock_sleep(port.packet_timeout / 1000.0)
         port.clearPort()
         return False
+
+    def _statuses(self, sent: int, rx: Callable[[], int]) -> int:
+        """``rx``'s result reading the statuses of an instruction sent with result ``sent``
+        (``sent`` itself when it did not go out); a vanished port is `lost_port`'s error."""
+        if sent != COMM_SUCCESS:
+            return sent
+        try:
+            return rx()
+        except _PORT_ERRORS as exc:
+            raise lost_port(self.bus.port, exc) from None
 
     def send(self) -> None:
         """The sync read instruction alone; `receive` (or `raw`) reads the statuses.
@@ -460,11 +464,7 @@ class SyncReader:
         if result is None:  # `raw`/`read`/`receive` without a `send`: the whole exchange
             result = exchange(self.bus.port, self._tx)
         went_out = result == COMM_SUCCESS
-        if went_out:
-            try:
-                result = self._rx()
-            except _PORT_ERRORS as exc:
-                raise lost_port(self.bus.port, exc) from None
+        result = self._statuses(result, self._rx)
         if result != COMM_SUCCESS:
             failed = group.failed_id if not self.fast else self.ids[0]
             if not went_out or failed is None:  # nothing went out: no status is due

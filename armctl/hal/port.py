@@ -118,7 +118,7 @@ class SerialPort(_Timing, PortHandler):
                 select.select([], [fd], [])
         if self._pty is None:
             self._pty = _is_pty(self.ser)
-        if self._pty and realtime_thread() and not cores_awake():
+        if self._pty and not cores_awake() and realtime_thread():  # the system call last
             time.sleep(PTY_HANDOVER_S)
         return sent
 

@@ -46,7 +46,15 @@ from dynamixel_sdk import (
 
 from armctl.errors import CommError, ConfigError, HardwareError
 from armctl.hal.arm import JointArm, ServoStatus
-from armctl.hal.bus import _PORT_ERRORS, Bus, PingResult, _model_or_none, decode, lost_port
+from armctl.hal.bus import (
+    _PORT_ERRORS,
+    Bus,
+    PingResult,
+    _model_or_none,
+    decode,
+    exchange,
+    lost_port,
+)
 from armctl.hal.calibration import JointCalibration
 from armctl.servo_models import (
     PROTOCOL1_ERROR_BITS,
@@ -287,11 +295,7 @@ class BulkReader(Protocol1Reader):
     def send(self) -> None:
         """The BULK READ instruction alone; `receive` reads the statuses (the controller computes
         while they travel, as with `armctl.hal.bus.SyncReader.send`)."""
-        self.bus.port.is_using = False
-        try:
-            self._sent = self.group.txPacket()
-        except _PORT_ERRORS as exc:
-            raise lost_port(self.bus.port, exc) from None
+        self._sent = exchange(self.bus.port, self.group.txPacket)
 
     def _fetch(self, what: str) -> dict[int, list[int]]:
         bus, group = self.bus, self.group
